@@ -5,11 +5,16 @@ BIN := $(VENV)/bin
 
 .PHONY: setup demo test test-all lint bench clean
 
-$(BIN)/luojia: pyproject.toml
+$(BIN)/luojia: pyproject.toml setup.py $(wildcard luojia_map/csrc/*.cpp)
 	@# open3d's wheel links libusb and libgomp at import time; install them when missing.
 	@if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0 || ! ldconfig -p 2>/dev/null | grep -q libgomp.so.1; then \
 		if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq libusb-1.0-0 libgomp1 >/dev/null; \
 		else echo "open3d needs libusb-1.0-0 and libgomp1: sudo apt-get install libusb-1.0-0 libgomp1"; fi; \
+	fi
+	@# the compiled cores (setup.py) need a C++17 compiler
+	@if ! command -v g++ >/dev/null 2>&1; then \
+		if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq g++ >/dev/null; \
+		else echo "the compiled core needs g++: sudo apt-get install g++"; fi; \
 	fi
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip

@@ -8,6 +8,10 @@ Two measurements on the simulator's lab (gentle flight, 20k-point MID-360 scans)
 2. **from ground truth**: the same scans transformed with the true poses, grid only, to get
    ms per scan and cell updates per second without the estimator around it.
 
+Both occupancy cores run (``core="numpy"``, the reference, and ``core="compiled"``, the C++
+core that releases the GIL), and the whole-pipeline A/B runs the grid inline and on the
+pipeline's background thread with each core.
+
 Times are wall clock (``perf_counter``) and CPU (``process_time``); the machine may be shared,
 so CPU time is the steadier figure. Usage: ``python benchmarks/bench_grid.py [duration_s]``.
 """
@@ -19,18 +23,15 @@ import time
 
 import numpy as np
 
-from luojia_map.geometry import quat_to_matrix
-from luojia_map.grid.occupancy import OccupancyGrid, TimedOccupancy
-from luojia_map.sensors import MID360_R_LI, MID360_T_LI
+from luojia_map.grid.occupancy import OccupancyGrid, TimedOccupancy, _grid_core
 from luojia_map.sim import simulate
-from luojia_map.types import LidarScan
 
 
 class TimedGrid(TimedOccupancy):
     """TimedOccupancy that also keeps each scan's wall time."""
 
     def __init__(self, grid: OccupancyGrid) -> None:
-        super().__init__(grid.resolution)
+        super().__init__(grid.resolution, core=grid.core_name)
         self.grid = grid
         self.per_scan_ms: list[float] = []
 
@@ -48,12 +49,15 @@ class TimedGrid(TimedOccupancy):
         self.per_scan_ms.append(1e3 * (time.perf_counter() - w))
 
 
-def with_estimator(duration: float, resolution: float) -> dict:
+CORES = ("numpy", "compiled") if _grid_core is not None else ("numpy",)
+
+
+def with_estimator(duration: float, resolution: float, core: str = "auto") -> dict:
     from luojia_map.pipeline import run_odometry
 
     sim = simulate("lab", "gentle", duration, 0)
     msgs = list(sim.messages())  # simulate up front: its ray casting is not mapping time
-    timed = TimedGrid(OccupancyGrid(resolution))
+    timed = TimedGrid(OccupancyGrid(resolution, core=core))
     w, c = time.perf_counter(), time.process_time()
     res = run_odometry(msgs, grid_builder=timed)
     wall, cpu = time.perf_counter() - w, time.process_time() - c
@@ -72,17 +76,30 @@ def with_estimator(duration: float, resolution: float) -> dict:
 
 def pipeline_modes(duration: float, repeats: int = 3) -> dict[str, list[float]]:
     """Wall time of ``run_odometry`` with no grid, the grid inline, and the grid on the
-    pipeline's background thread (what ``luojia map`` does), interleaved, ``repeats`` each."""
+    pipeline's background thread (what ``luojia map`` does), for each core, interleaved,
+    ``repeats`` each."""
     from luojia_map.config import MapConfig
-    from luojia_map.pipeline import BackgroundBuilder, _occupancy_builder, run_odometry
+    from luojia_map.pipeline import BackgroundBuilder, run_odometry
 
     msgs = list(simulate("lab", "gentle", duration, 0).messages())
-    walls: dict[str, list[float]] = {"none": [], "inline": [], "background": []}
+    modes = ["none"] + [f"{where} {core}" for core in CORES for where in ("inline", "background")]
+    walls: dict[str, list[float]] = {mode: [] for mode in modes}
     for _ in range(repeats):
         for mode, times in walls.items():
             cfg = MapConfig()
-            grid = _occupancy_builder(cfg) if mode != "none" else None
-            builder = BackgroundBuilder(grid) if mode == "background" else grid
+            builder = None
+            if mode != "none":
+                where, core = mode.split()
+                c = cfg.occupancy  # as pipeline._occupancy_builder, with the core chosen
+                builder = TimedOccupancy(
+                    c.resolution,
+                    prob_hit=c.prob_hit,
+                    prob_miss=c.prob_miss,
+                    max_range=c.max_range,
+                    core=core,
+                )
+                if where == "background":
+                    builder = BackgroundBuilder(builder)
             w = time.perf_counter()
             run_odometry(msgs, cfg, grid_builder=builder)
             if isinstance(builder, BackgroundBuilder):
@@ -91,20 +108,10 @@ def pipeline_modes(duration: float, repeats: int = 3) -> dict[str, list[float]]:
     return walls
 
 
-def from_ground_truth(duration: float, resolution: float) -> dict:
+def from_ground_truth(duration: float, resolution: float, core: str = "auto") -> dict:
     sim = simulate("lab", "gentle", duration, 0)
-    scans = []
-    for msg in sim.messages():
-        if not isinstance(msg, LidarScan) or msg.num_points == 0:
-            continue
-        gt = sim.ground_truth(msg.t0 + msg.offsets.astype(float))
-        R = quat_to_matrix(gt.quaternions)
-        pts = np.einsum("nij,nj->ni", R @ MID360_R_LI, msg.points.astype(float))
-        pts += gt.positions + R @ MID360_T_LI
-        mid = sim.ground_truth(np.array([0.5 * (msg.t0 + msg.t_end)]))
-        origin = mid.positions[0] + quat_to_matrix(mid.quaternions[0]) @ MID360_T_LI
-        scans.append((origin, pts))
-    timed = TimedGrid(OccupancyGrid(resolution))
+    scans = list(sim.world_scans())
+    timed = TimedGrid(OccupancyGrid(resolution, core=core))
     for origin, pts in scans:
         timed.insert_scan(origin, pts)
     g = timed.grid
@@ -123,9 +130,9 @@ def from_ground_truth(duration: float, resolution: float) -> dict:
 
 def main(argv: list[str]) -> int:
     duration = float(argv[0]) if argv else 20.0
-    for res in (0.1, 0.2):
-        gt = from_ground_truth(duration, res)
-        print(f"-- ground-truth poses, lab gentle {duration:g} s, resolution {res} m")
+    for res, core in ((r, c) for r in (0.1, 0.2) for c in CORES):
+        gt = from_ground_truth(duration, res, core)
+        print(f"-- ground-truth poses, lab gentle {duration:g} s, resolution {res} m, {core} core")
         print(
             f"scans {gt['scans']}, {gt['points_per_scan']:.0f} points/scan: "
             f"{gt['ms_per_scan_cpu']:.1f} ms/scan CPU ({gt['ms_per_scan_wall']:.1f} wall, "
@@ -139,27 +146,30 @@ def main(argv: list[str]) -> int:
             f"({' × '.join(f'{v:.2f}' for v in s['bbox_size_m'])} m), "
             f"occupied {s['occupied_cells']}, free {s['free_cells']}"
         )
-    try:
-        est = with_estimator(duration, 0.1)
-    except ImportError as exc:
-        print(f"-- with the estimator: skipped ({exc})")
-        return 0
-    print(f"-- with the estimator (run_odometry), lab gentle {duration:g} s, 0.1 m")
-    print(
-        f"scans {est['scans']}: mapping {est['mapping_wall_s']:.2f} s wall / "
-        f"{est['mapping_cpu_s']:.2f} s CPU, occupancy {est['grid_wall_s']:.2f} s wall / "
-        f"{est['grid_cpu_s']:.2f} s CPU (median {est['grid_ms_per_scan_median']:.1f} ms/scan)"
-    )
-    print(
-        f"occupancy adds {100 * est['ratio_wall']:.1f} % (wall) / "
-        f"{100 * est['ratio_cpu']:.1f} % (CPU) to the mapping time (target <= 50 %)"
-    )
+    for core in CORES:
+        try:
+            est = with_estimator(duration, 0.1, core)
+        except ImportError as exc:
+            print(f"-- with the estimator: skipped ({exc})")
+            return 0
+        print(
+            f"-- with the estimator (run_odometry), lab gentle {duration:g} s, 0.1 m, {core} core"
+        )
+        print(
+            f"scans {est['scans']}: mapping {est['mapping_wall_s']:.2f} s wall / "
+            f"{est['mapping_cpu_s']:.2f} s CPU, occupancy {est['grid_wall_s']:.2f} s wall / "
+            f"{est['grid_cpu_s']:.2f} s CPU (median {est['grid_ms_per_scan_median']:.1f} ms/scan)"
+        )
+        print(
+            f"occupancy adds {100 * est['ratio_wall']:.1f} % (wall) / "
+            f"{100 * est['ratio_cpu']:.1f} % (CPU) to the mapping time (target <= 50 %)"
+        )
     walls = pipeline_modes(duration)
     base = float(np.median(walls["none"]))
     print(f"-- whole run_odometry wall, median of {len(walls['none'])} interleaved repeats")
     for mode, times in walls.items():
         med = float(np.median(times))
-        print(f"{mode:>10}: {med:.2f} s ({100 * (med / base - 1):+.1f} % against no grid)")
+        print(f"{mode:>20}: {med:.2f} s ({100 * (med / base - 1):+.1f} % against no grid)")
     s = est["stats"]
     print(
         f"explored {s['explored_volume_m3']:.1f} m³ in {s['flight_time_s']:.1f} s of flight "

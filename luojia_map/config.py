@@ -110,6 +110,8 @@ class MapSectionConfig:
     # the observation nearest the voxel centre (FAST-LIO2). "mean" averages range noise away.
     mean_cap: int = 100  # observations after which the mean becomes an exponential average
     window_side: float = 200.0  # m; cube around the sensor that is searched (cube_len)
+    # The next four tune the numpy k-d trees, used only without the compiled core (whose
+    # voxel-cell index needs no rebuilds; report.json "kernels" says which ran).
     rebuild_fraction: float = 0.1  # main k-d tree rebuilt when new points exceed this share
     min_rebuild: int = 500  # ... or this many (the small "recent" tree stays cheap to query)
     single_tree_max: int = 15000  # up to this many map points: one tree, rebuilt every scan

@@ -6,6 +6,8 @@ accept a single vector or a stack (..., 3) so per-point work stays vectorised.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _EPS = 1e-10
@@ -34,8 +36,20 @@ def so3_exp(phi: np.ndarray) -> np.ndarray:
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
-    """Log map SO(3) → so(3) as a rotation vector, robust near 0 and π."""
+    """Log map SO(3) → so(3) as a rotation vector, robust near 0 and π.
+
+    One matrix away from π (the filter's case, each iteration) takes a closed form:
+    w = vee(R − Rᵀ)/2 = sinθ·k, θ = atan2(|w|, (tr R − 1)/2), φ = θ/sinθ · w; scipy's
+    per-call overhead was ~0.1 ms, a fifth of an update. Stacks and θ near π go to scipy.
+    """
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        w = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+        if c > -0.9:  # θ < 154°: w is well conditioned
+            s = math.sqrt(w @ w)
+            theta = math.atan2(s, c)
+            return w * (1.0 + theta * theta / 6.0 if s < 1e-8 else theta / s)
     from scipy.spatial.transform import Rotation
 
     flat = R.reshape(-1, 3, 3)

@@ -20,6 +20,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from luojia_map import native
 from luojia_map.config import MapConfig
 from luojia_map.errors import Interrupted, OutputError, RecordingError
 from luojia_map.geometry import matrix_to_quat
@@ -169,6 +170,11 @@ def run_odometry(
     map_pts, map_int = odo.map.all_points()
     duration = (stamps[-1] - first_t0[0]) if n and first_t0 else 0.0
     rec_warn = list(getattr(recording, "warnings", []) or [])
+    if native.name() == "numpy":
+        pre_warnings.append(
+            "the compiled core (luojia_map._core) is not built: numpy kernels ran, about "
+            "twice as slow; `make setup` builds it"
+        )
     warnings = pre_warnings + rec_warn + odo.warnings
     report = {
         "scans": n,
@@ -181,6 +187,7 @@ def run_odometry(
         "timings_ms": _timing_summary(per_scan),
         "degeneracy": _degeneracy_summary(eigs, cfg.estimator.degenerate_eig, odo.degenerate_axis),
         "lidar_only": odo.lidar_only,
+        "kernels": native.name(),
         "interrupted": interrupted,
         "warnings": warnings,
         "counts": odo.counts,

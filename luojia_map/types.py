@@ -6,6 +6,7 @@ rad/s and m/s². Readers convert on the way in, so nothing downstream has to gue
 
 from __future__ import annotations
 
+import functools
 import io
 from dataclasses import dataclass, field
 
@@ -43,9 +44,12 @@ class LidarScan:
     def num_points(self) -> int:
         return len(self.points)
 
-    @property
+    @functools.cached_property
     def t_end(self) -> float:
-        """Time of the last point (the time a deskewed scan is expressed at)."""
+        """Time of the last point (the time a deskewed scan is expressed at).
+
+        Cached: the estimator asks at every IMU sample while the scan waits for the IMU.
+        """
         return self.t0 + (float(self.offsets.max()) if len(self.offsets) else 0.0)
 
     def select(self, mask: np.ndarray) -> LidarScan:

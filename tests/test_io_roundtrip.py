@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 
+from luojia_map import native
 from luojia_map.io import ScanFilter, open_recording, write_recording
 from luojia_map.io.codec import decode_cloud, decode_custom, decode_imu, encode_custom_ros1
 from luojia_map.io.msgdefs import ros1_store, ros2_store
@@ -77,10 +79,25 @@ def test_zero_points_are_missing_returns(tmp_path: Path) -> None:
             np.testing.assert_array_equal(b.line, a.line[nz])
 
 
-def test_custom_msg_matches_rosbags_serializers() -> None:
-    """Our ROS1 bytes equal rosbags'; our CDR decoder reads rosbags' CDR (20-byte stride)."""
-    scan = next(m for m in synthetic_messages(0.1, 7, seed=5) if isinstance(m, LidarScan))
-    for store, ros1 in ((ros1_store(), True), (ros2_store(), False)):
+@pytest.mark.parametrize("kernels", ["compiled", "numpy"])
+def test_custom_msg_matches_rosbags_serializers(kernels: str) -> None:
+    """Our ROS1 bytes equal rosbags'; our CDR decoder reads rosbags' CDR (20-byte stride, both
+    byte orders); the compiled decoder and the numpy one drop the same non-returns."""
+    if kernels == "compiled" and native.kernels() is None:
+        pytest.skip("the compiled core is not built")
+    src = synthetic_messages(0.1, 40, zero_fraction=0.2, seed=5)
+    scan = next(m for m in src if isinstance(m, LidarScan))
+    scan.points[3] = (np.nan, 1.0, 2.0)  # a NaN return and an overflowing one
+    scan.points[4] = (3e38, 3e38, 0.0)
+    valid = ~(scan.points == 0).all(axis=1) & np.isfinite(scan.points).all(axis=1)
+    valid[4] = False
+    assert (~valid).sum() >= 4
+
+    def force() -> contextlib.AbstractContextManager:
+        return native.numpy_only() if kernels == "numpy" else contextlib.nullcontext()
+
+    cases = ((ros1_store(), True, True), (ros2_store(), False, True), (ros2_store(), False, False))
+    for store, ros1, little in cases:
         T = store.types
         pkg = "livox_ros_driver2/msg/"
         sec, nsec = divmod(round(scan.t0 * 1e9), 10**9)
@@ -116,12 +133,14 @@ def test_custom_msg_matches_rosbags_serializers() -> None:
             theirs = bytes(store.serialize_ros1(msg, pkg + "CustomMsg"))
             assert encode_custom_ros1(scan) == theirs
         else:
-            theirs = bytes(store.serialize_cdr(msg, pkg + "CustomMsg"))
-        got = decode_custom(theirs, cdr=not ros1)
-        np.testing.assert_array_equal(got.points, scan.points)
-        np.testing.assert_array_equal(got.tag, scan.tag)
-        np.testing.assert_array_equal(got.line, scan.line)
-        np.testing.assert_allclose(got.offsets, scan.offsets, atol=1e-9)
+            theirs = bytes(store.serialize_cdr(msg, pkg + "CustomMsg", little_endian=little))
+        with force():
+            got = decode_custom(theirs, cdr=not ros1)
+        np.testing.assert_array_equal(got.points, scan.points[valid])
+        np.testing.assert_array_equal(got.tag, scan.tag[valid])
+        np.testing.assert_array_equal(got.line, scan.line[valid])
+        np.testing.assert_array_equal(got.intensity, scan.intensity[valid])
+        np.testing.assert_allclose(got.offsets, scan.offsets[valid], atol=1e-9)
         assert got.t0 == (sec * 10**9 + nsec) * 1e-9
 
 

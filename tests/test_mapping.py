@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import open3d as o3d
+import pytest
 
+from luojia_map import native
 from luojia_map.export.clouds import write_ply
 from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample, voxel_keys
 
@@ -42,20 +46,25 @@ def test_mean_rule_averages_observations() -> None:
     assert np.max(np.abs(vm.points - true)) < 0.003  # 1 cm noise averaged down 20×
 
 
-def test_knn_over_main_and_recent_trees_equals_brute_force() -> None:
+@pytest.mark.parametrize("kernels", ["numpy", "compiled"])
+def test_knn_equals_brute_force(kernels: str) -> None:
+    """numpy: the main and recent trees merged; compiled: the voxel-cell index."""
+    if kernels == "compiled" and native.kernels() is None:
+        pytest.skip("the compiled core is not built")
     rng = np.random.default_rng(1)
     # every point in its own voxel: the searched set is exactly the map
-    vm = VoxelMap(voxel=0.1, min_rebuild=1000, single_tree_max=0)
+    with native.numpy_only() if kernels == "numpy" else contextlib.nullcontext():
+        vm = VoxelMap(voxel=0.1, min_rebuild=1000, single_tree_max=0)
     grid = np.stack(np.meshgrid(*[np.arange(20)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5
     grid = grid * 0.1 + rng.uniform(-0.03, 0.03, grid.shape)
     for chunk in np.array_split(rng.permutation(grid), 37):
         vm.insert(chunk)
-    assert vm.rebuilds >= 2 and len(vm._recent_pts) > 0  # both trees in use
+    if kernels == "numpy":
+        assert vm.rebuilds >= 2 and len(vm._recent_pts) > 0  # both trees in use
     q = rng.uniform(0, 2, (300, 3))
     nbrs, d2 = vm.knn(q, 5)
-    order = np.argsort(d2, axis=1)
     brute = np.sort(((q[:, None, :] - vm.points[None]) ** 2).sum(-1), axis=1)[:, :5]
-    assert np.allclose(np.take_along_axis(d2, order, 1), brute, atol=1e-12)
+    assert np.allclose(d2, brute, atol=1e-12)  # ascending, exact
     assert np.allclose(((nbrs - q[:, None]) ** 2).sum(-1), d2)
     # points that move (averaging, replacement) are returned with their live coordinates
     vm.insert(vm.points[:50] + 0.01)

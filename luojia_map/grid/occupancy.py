@@ -19,8 +19,8 @@ with the volume seen, not with the bounding box, and no per-scan sort of cell ke
 
 Free-space ray casting: each ray is sampled every ``ray_step`` (half a cell by default) from
 the origin to its return; the samples' cells, minus this scan's hit cells, get one miss each.
-Two thinnings keep a 20k-point MID-360 scan near 10 ms of CPU (measured on the simulator's
-lab, see benchmarks/bench_grid.py):
+Two thinnings keep a 20k-point MID-360 scan near 10 ms of CPU with numpy, 1.5 ms compiled
+(measured on the simulator's lab, see benchmarks/bench_grid.py):
 
 - every return marks its cell occupied, but free space is cast from one return per
   ``free_ray_voxel`` cell (default two grid cells): on the lab this leaves the known volume
@@ -30,13 +30,34 @@ lab, see benchmarks/bench_grid.py):
 
 Sampling can skip a cell a ray only clips at a corner; other rays cover it, and it only ever
 leaves a cell unknown, never wrong.
+
+Two cores do the same work: the numpy code below, the reference, and the compiled
+``_grid_core`` (luojia_map/csrc/grid_core.cpp), which repeats its arithmetic operation for
+operation and so gives bit-identical cells and log-odds. numpy's fancy indexing holds the GIL,
+so on the pipeline's background thread (``BackgroundBuilder``) the numpy grid mostly waited
+for the estimator instead of running beside it; the compiled core releases the GIL for the
+ray casting and the updates and is several times faster. ``core="auto"`` picks it when it is
+built; ``core_name`` says which one runs.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
+from luojia_map import native
 from luojia_map.grid.dense import FREE, OCCUPIED, UNKNOWN, DenseGrid
+
+try:  # the compiled core; without it the numpy reference runs
+    from luojia_map.grid import _grid_core
+except ImportError:  # pragma: no cover - depends on the build
+    _grid_core = None
+if _grid_core is not None and not hasattr(_grid_core, "cast_points"):  # a stale, empty build
+    _grid_core = None
+
+#: Core choices of :class:`OccupancyGrid`: ``auto`` = compiled when built, else numpy.
+CORES = ("auto", "numpy", "compiled")
 
 #: OctoMap's tree depth and key offset (OcTreeKey.h: tree_max_val = 32768).
 TREE_DEPTH = 16
@@ -65,6 +86,15 @@ def unpack_keys(packed: np.ndarray) -> np.ndarray:
     return np.stack([(p >> 32) & 0xFFFF, (p >> 16) & 0xFFFF, p & 0xFFFF], axis=-1)
 
 
+def _sum_sq(a: np.ndarray) -> np.ndarray:
+    """Row sums of squares of (N, 3) in the fixed order (x² + y²) + z², in a's precision.
+
+    Not einsum: its summation order depends on numpy's SIMD build, and the compiled core
+    must repeat the reference's arithmetic exactly to give the same cells.
+    """
+    return (a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]) + a[:, 2] * a[:, 2]
+
+
 def _direction_bins(unit: np.ndarray, alpha: float) -> np.ndarray:
     """Bin unit vectors on a cube map with cells of about ``alpha`` rad."""
     a = np.abs(unit)
@@ -84,7 +114,8 @@ class OccupancyGrid:
     """Log-odds occupancy with OctoMap's parameters, keys and update rule.
 
     ``max_range`` (metres, ``None`` = unlimited) truncates longer rays as OctoMap does: free
-    space up to ``max_range``, no occupied cell at the end.
+    space up to ``max_range``, no occupied cell at the end. ``core`` picks the implementation
+    of :meth:`insert_scan` (see :data:`CORES`); both give the same cells and log-odds.
     """
 
     def __init__(
@@ -98,7 +129,16 @@ class OccupancyGrid:
         *,
         free_ray_voxel: float | None = None,
         ray_step: float | None = None,
+        core: str = "auto",
     ) -> None:
+        if core not in CORES:
+            raise ValueError(f"core must be one of {CORES}, not {core!r}")
+        if core == "compiled" and _grid_core is None:
+            raise ImportError("luojia_map.grid._grid_core is not built (pip install -e .)")
+        use = core == "compiled" or (core == "auto" and native.kernels() is not None)
+        self._core = _grid_core if use else None
+        #: ``"compiled"`` or ``"numpy"``: the core :meth:`insert_scan` runs.
+        self.core_name = "numpy" if self._core is None else "compiled"
         if not resolution > 0:
             raise ValueError("resolution must be positive")
         if not (0.5 < prob_hit < 1 and 0 < prob_miss < 0.5 and 0 < clamp_min < clamp_max < 1):
@@ -155,11 +195,14 @@ class OccupancyGrid:
         """OctoMap keys (N, 3) int64 of world points; raises if outside the key range."""
         k = np.floor(np.asarray(points, np.float64) * self._inv).astype(np.int64) + KEY_OFFSET
         if len(k) and (k.min() < 0 or k.max() >= 2 * KEY_OFFSET):
-            raise ValueError(
-                f"points beyond ±{KEY_OFFSET * self.resolution:.0f} m cannot be keyed at "
-                f"{self.resolution} m"
-            )
+            raise self._range_error()
         return k
+
+    def _range_error(self) -> ValueError:
+        return ValueError(
+            f"points beyond ±{KEY_OFFSET * self.resolution:.0f} m cannot be keyed at "
+            f"{self.resolution} m"
+        )
 
     def _addresses(self, keys: np.ndarray) -> np.ndarray:
         """Flat pool addresses of keys, allocating the blocks they need."""
@@ -222,17 +265,63 @@ class OccupancyGrid:
         """Integrate one scan: returns are hits, cells between ``origin`` and them are misses."""
         o = np.asarray(origin, np.float64).reshape(3)
         pts = np.asarray(points_world, np.float64).reshape(-1, 3)
-        pts = pts[np.isfinite(pts).all(axis=1)]
+        if self._core is not None:  # all of it in C++, without the GIL
+            if not np.isfinite(o).all():
+                return
+            cells = self._core.cast_points(pts, o, self.max_range or 0.0, *self._cast_args())
+            if cells.num_points == 0:
+                return
+            self.num_scans += 1
+            self.num_points += cells.num_points
+            self._apply(cells)
+            return
+        finite = np.isfinite(pts).all(axis=1)
+        if not finite.all():
+            pts = pts[finite]
         if len(pts) == 0 or not np.isfinite(o).all():
             return
         self.num_scans += 1
         self.num_points += len(pts)
-        d = pts - o
-        rng = np.sqrt(np.einsum("ij,ij->i", d, d))
-        far = np.zeros(len(pts), bool) if self.max_range is None else rng > self.max_range
-        ends = pts.copy()
-        if far.any():
-            ends[far] = o + d[far] * (self.max_range / rng[far])[:, None]
+        ends, far = pts, np.zeros(len(pts), bool)
+        if self.max_range is not None:
+            d = pts - o
+            rng = np.sqrt(_sum_sq(d))
+            far = rng > self.max_range
+            if far.any():
+                ends = pts.copy()
+                ends[far] = o + d[far] * (self.max_range / rng[far])[:, None]
+        self._insert_numpy(o, ends, far)
+
+    def _cast_args(self) -> tuple[float, float, float, np.ndarray]:
+        return (
+            self._inv,
+            self.free_ray_voxel,
+            float(np.float32(self.ray_step * self._inv)),
+            self._bkeys,
+        )
+
+    def _apply(self, cells: Any) -> None:
+        """Grow the pool for a cast scan (here, with the GIL), then update it (without)."""
+        if not cells.in_range:
+            raise self._range_error()
+        # The numpy path allocates the free cells' new blocks, then the hit cells': same slots.
+        for new in (cells.missing_free, cells.missing_hit):
+            if len(new):
+                self._allocate(new)
+        self._core.apply_scan(
+            cells,
+            self._pool,
+            self._bkeys,
+            self._bslot,
+            self.l_miss,
+            self.l_hit,
+            self.l_min,
+            self.l_max,
+        )
+        self.num_updates += cells.num_free + cells.num_hit
+
+    def _insert_numpy(self, o: np.ndarray, ends: np.ndarray, far: np.ndarray) -> None:
+        """The numpy reference of the ray casting and updates."""
         self.keys_of(np.vstack([ends, o[None]]))  # range check before any state changes
         # Rays for free space: one per free_ray_voxel cell of the returns (see module doc).
         cell = np.floor(ends / self.free_ray_voxel).astype(np.int64)
@@ -272,7 +361,7 @@ class OccupancyGrid:
             far_li = linear(q_e[far] - low)
             excl_li = far_li if hit_li is None else np.concatenate([hit_li, far_li])
         de = (q_e[rays] - q_o).astype(np.float32)
-        length = np.sqrt(np.einsum("ij,ij->i", de, de))
+        length = np.sqrt(_sum_sq(de))
         unit = de / np.maximum(length, np.float32(1e-6))[:, None]
         seg_ray, seg_t0, seg_t1 = self._segments(unit, length)
         step = np.float32(self.ray_step * self._inv)

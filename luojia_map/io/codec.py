@@ -15,6 +15,7 @@ import struct
 
 import numpy as np
 
+from luojia_map import native
 from luojia_map.errors import RecordingError
 from luojia_map.types import LidarScan
 
@@ -141,14 +142,18 @@ def decode_custom(buf: bytes | memoryview, cdr: bool) -> LidarScan:
     stride = _CUSTOM_STRIDE[cdr]
     if n > MAX_POINTS:
         raise DecodeError(f"CustomMsg claims {n} points (limit {MAX_POINTS})")
+    t0 = timebase * 1e-9 if timebase else t_header
     if n:
         c.align(4)
         c.need((n - 1) * stride + 19)
+        core = native.kernels()
+        if core is not None:  # one compiled pass instead of the structured view's copies
+            pts, off, inten, tag, line = core.custom_points(c.buf, c.pos, n, stride, c.end == ">")
+            return LidarScan(t0, pts, off, inten, tag, line, frame, has_point_times=True)
         dt = _CUSTOM_POINT if c.end == "<" else _CUSTOM_POINT.newbyteorder(">")
         arr = np.ndarray((n,), dtype=dt, buffer=c.buf, offset=c.pos, strides=(stride,))
     else:
         arr = np.zeros(0, _CUSTOM_POINT)
-    t0 = timebase * 1e-9 if timebase else t_header
     pts = _xyz(arr)
     keep = _valid_mask(pts)
     sel = arr if keep is None else arr[keep]

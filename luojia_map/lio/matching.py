@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from luojia_map import native
 from luojia_map.lio.state import NavState
 from luojia_map.mapping.voxel_map import VoxelMap
 
@@ -83,6 +84,9 @@ def fit_planes(
     return n, d, dev
 
 
+_EMPTY = np.zeros(0)
+
+
 class PointToPlane:
     """Callable measurement for :func:`luojia_map.lio.ieskf.iterated_update`."""
 
@@ -111,29 +115,38 @@ class PointToPlane:
         self.min_spread = min_spread
         self.weights = weights  # prior per-point weights (mean 1), e.g. raw points per voxel
         self.plane_sigma = plane_sigma
-        self._wq: np.ndarray | None = None
         self.searches = 0
         self._idx = np.zeros(0, np.int64)
         self._n = np.zeros((0, 3))
         self._d = np.zeros(0)
+        self._pb = np.zeros((0, 3))
+        self._sr = np.zeros(0)
+        self._prior: np.ndarray | None = None
 
     def search(self, x: NavState) -> None:
         """Find neighbours and fit planes at the iterate ``x`` (cached for later iterations)."""
         pw = self.points @ x.R.T + x.p
-        nbrs, d2 = self.map.knn(pw, self.k)
-        idx = np.flatnonzero(d2.max(axis=1) <= self.max_nn_dist2)
-        if len(idx):
-            n, d, dev, spread = fit_planes(nbrs[idx], with_spread=True)
-            good = (dev <= self.plane_threshold) & (spread >= self.min_spread)
+        nbrs, d2 = self.map.knn(pw, self.k, self.max_nn_dist2)
+        core = native.kernels()
+        if core is not None:
+            idx, n, d, dev = core.fit_planes(
+                nbrs, d2, self.max_nn_dist2, self.plane_threshold, self.min_spread
+            )
         else:
-            n, d, dev = np.zeros((0, 3)), np.zeros(0), np.zeros(0)
-            good = np.zeros(0, bool)
-        self._idx, self._n, self._d = idx[good], n[good], d[good]
-        # plane-quality weight: neighbours spread off their plane (an edge, a curved patch)
-        # make a less trustworthy plane
-        self._wq = (
-            1.0 / (1.0 + (dev[good] / self.plane_sigma) ** 2) if self.plane_sigma > 0 else None
-        )
+            idx, n, d, dev = _valid_planes(
+                nbrs, d2, self.max_nn_dist2, self.plane_threshold, self.min_spread
+            )
+        self._idx, self._n, self._d = idx, n, d
+        # Gathered once per search: the iterations in between only re-evaluate residuals.
+        self._pb = self.points[idx]
+        self._sr = self.sqrt_range[idx]
+        prior = None if self.weights is None else self.weights[idx]
+        if self.plane_sigma > 0:
+            # plane-quality weight: neighbours spread off their plane (an edge, a curved
+            # patch) make a less trustworthy plane
+            wq = 1.0 / (1.0 + (dev / self.plane_sigma) ** 2)
+            prior = wq if prior is None else prior * wq
+        self._prior = prior
         self.searches += 1
 
     def __call__(
@@ -141,18 +154,33 @@ class PointToPlane:
     ) -> tuple[np.ndarray, np.ndarray, int, dict]:
         if research or self.searches == 0:
             self.search(x)
-        idx, n = self._idx, self._n
-        pb = self.points[idx]
+        # How many points the plane fits explain (a robust count, Cauchy at the kernel width
+        # or the plane threshold): compares two predictions of the same scan.
+        c = self.robust if self.robust > 0 else self.plane_threshold
+        core = native.kernels()
+        if core is not None:
+            prior = _EMPTY if self._prior is None else self._prior
+            hth, htz, m, inliers = core.accumulate(
+                self._pb, self._n, self._d, self._sr, prior, x.R, x.p, self.s_test,
+                self.robust, c,
+            )  # fmt: skip
+        else:
+            hth, htz, m, inliers = self._accumulate(x, c)
+        # The degeneracy guard lives in the update (ieskf.remove_degenerate): it needs no
+        # point data, only these 6×6 sums.
+        return hth, htz, int(m), {"raw_hth": hth, "inliers": float(inliers)}
+
+    def _accumulate(self, x: NavState, c: float) -> tuple[np.ndarray, np.ndarray, int, float]:
+        """numpy reference of the compiled ``accumulate``: HᵀWH, HᵀWr, count, inliers."""
+        pb, n = self._pb, self._n
         r = np.einsum("mi,mi->m", n, pb @ x.R.T + x.p) + self._d
-        good = 1.0 - 0.9 * np.abs(r) / self.sqrt_range[idx] > self.s_test
+        good = 1.0 - 0.9 * np.abs(r) / self._sr > self.s_test
         pb, n, r = pb[good], n[good], r[good]
         # H row = [ (p_I × Rᵀn)ᵀ , nᵀ ] for the right perturbation R·Exp(δθ).
         H = np.empty((len(r), 6))
         H[:, :3] = np.cross(pb, n @ x.R)
         H[:, 3:] = n
-        w = None if self.weights is None else self.weights[idx][good]
-        if self._wq is not None:
-            w = self._wq[good] if w is None else w * self._wq[good]
+        w = None if self._prior is None else self._prior[good]
         if self.robust > 0:
             # Cauchy weights, re-evaluated every iteration (IRLS): points straddling an edge
             # or a thin object count less, inliers (|r| ≪ c) keep weight ≈ 1.
@@ -163,10 +191,17 @@ class PointToPlane:
             hth, htz = Hw.T @ H, Hw.T @ r
         else:
             hth, htz = H.T @ H, H.T @ r
-        # How many points the plane fits explain (a robust count, Cauchy at the kernel width
-        # or the plane threshold): compares two predictions of the same scan.
-        c = self.robust if self.robust > 0 else self.plane_threshold
-        inliers = float(np.sum(1.0 / (1.0 + (r / c) ** 2)))
-        # The degeneracy guard lives in the update (ieskf.remove_degenerate): it needs no
-        # point data, only these 6×6 sums.
-        return hth, htz, len(r), {"raw_hth": hth, "inliers": inliers}
+        return hth, htz, len(r), float(np.sum(1.0 / (1.0 + (r / c) ** 2)))
+
+
+def _valid_planes(
+    nbrs: np.ndarray, d2: np.ndarray, max_nn_dist2: float, plane_threshold: float, spread: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """numpy reference of the compiled ``fit_planes``: rows whose k neighbours are near and
+    planar enough, with their normals, offsets and worst neighbour distances."""
+    idx = np.flatnonzero(d2.max(axis=1) <= max_nn_dist2)
+    if len(idx) == 0:
+        return idx, np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+    n, d, dev, sp = fit_planes(nbrs[idx], with_spread=True)
+    good = (dev <= plane_threshold) & (sp >= spread)
+    return idx[good], n[good], d[good], dev[good]

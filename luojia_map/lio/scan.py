@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from luojia_map import native
 from luojia_map.geometry import skew
 from luojia_map.lio.ieskf import Segments
 from luojia_map.lio.state import rotate_by_rotvec
@@ -38,6 +39,10 @@ def preprocess(
     return pts[idx], scan.t0 + offsets[idx], np.asarray(scan.intensity, np.float32)[idx]
 
 
+_EYE = np.eye(3)
+_ZERO = np.zeros(3)
+
+
 def undistort(
     points_imu: np.ndarray,
     times: np.ndarray,
@@ -52,7 +57,8 @@ def undistort(
     becomes R_endᵀ (R(t) q + p(t) − p_end). Points are grouped by interval (one
     ``searchsorted`` on time-sorted points) and each group is a few (n, 3) @ (3, 3) products:
     Exp(ω τ) ≈ I + τ[ω]× + ½τ²[ω]×² where |ω|τ < 0.05 rad (error < 2·10⁻⁵ of the range),
-    exact Rodrigues otherwise (long intervals: IMU gaps, the LiDAR-only mode).
+    exact Rodrigues otherwise (long intervals: IMU gaps, the LiDAR-only mode). The compiled
+    kernel (exact Rodrigues per point) runs when built.
     """
     q = np.asarray(points_imu, dtype=float)
     n = len(q)
@@ -60,6 +66,11 @@ def undistort(
     if n == 0 or m == 0:
         return q.copy()
     times = np.asarray(times, dtype=float)
+    core = native.kernels()
+    if core is not None:
+        return core.deskew(
+            q, times, _EYE, _ZERO, seg.t, seg.R, seg.p, seg.v, seg.w, seg.acc, R_end, p_end
+        )
     order = None
     if n > 1 and not np.all(times[1:] >= times[:-1]):
         order = np.argsort(times, kind="stable")

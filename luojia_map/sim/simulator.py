@@ -282,6 +282,18 @@ class Simulation:
             yield ImuSample(t=float(t_imu[j]), gyro=gyro[j].copy(), accel=accel[j].copy())
             j += 1
 
+    def world_scans(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """(LiDAR origin at mid-scan, (N, 3) world points) per non-empty scan, every point
+        placed with the true pose at its own time: map builders tested without an estimator."""
+        for msg in self.messages():
+            if not isinstance(msg, LidarScan) or msg.num_points == 0:
+                continue
+            R, p = self.flight.pose(msg.t0 + msg.offsets.astype(float) - self.epoch)
+            pts = np.einsum("nij,nj->ni", R @ MID360_R_LI, msg.points.astype(float))
+            pts += p + R @ MID360_T_LI
+            Rm, pm = self.flight.pose(np.array([0.5 * (msg.t0 + msg.t_end)]) - self.epoch)
+            yield pm[0] + Rm[0] @ MID360_T_LI, pts
+
     def info(self) -> dict:
         """What was simulated, with the true biases (for checking an estimator's init)."""
         return {

@@ -1,0 +1,664 @@
+// Per-point kernels of the LiDAR-inertial odometry, compiled because numpy cannot fuse them.
+//
+// Each function has a numpy reference in the library (named below) that the tests compare it
+// with and that runs when this module is not built. The math is the same; only loops differ.
+//
+//   deskew            luojia_map.lio.scan.undistort (+ the LiDAR→IMU extrinsic)
+//   voxel_centroids   luojia_map.mapping.voxel_map.voxel_downsample
+//   fit_planes        luojia_map.lio.matching.PointToPlane.search (plane part)
+//   accumulate        luojia_map.lio.matching.PointToPlane.__call__ (the 6×6 sums)
+//   VoxelIndex        luojia_map.mapping.voxel_map.VoxelMap's two cKDTrees (exact k-NN)
+//   custom_points     luojia_map.io.codec.decode_custom's structured-array decoding
+//
+// Every kernel releases the GIL: the occupancy grid runs on another thread meanwhile.
+
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <limits>
+#include <utility>
+#include <vector>
+
+namespace py = pybind11;
+
+namespace {
+
+using Arr = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+const double* data_of(const Arr& a, py::ssize_t rows, py::ssize_t cols, const char* name) {
+    const py::ssize_t want = rows * cols;
+    if (a.size() != want) {
+        throw std::invalid_argument(std::string(name) + ": wrong size");
+    }
+    return a.data();
+}
+
+struct Vec3 {
+    double x, y, z;
+};
+
+inline Vec3 cross(const Vec3& a, const Vec3& b) {
+    return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+
+inline Vec3 matvec(const double* M, const Vec3& v) {
+    return {M[0] * v.x + M[1] * v.y + M[2] * v.z, M[3] * v.x + M[4] * v.y + M[5] * v.z,
+            M[6] * v.x + M[7] * v.y + M[8] * v.z};
+}
+
+// Exp(φ)·q by Rodrigues, q + a (φ×q) + b φ×(φ×q) with a = sinθ/θ, b = (1−cosθ)/θ²; series
+// below θ = 1e-2 (truncation error ~θ⁶/5040, far under double rounding of the result).
+inline Vec3 rotate_by_rotvec(const Vec3& phi, const Vec3& q) {
+    const double t2 = phi.x * phi.x + phi.y * phi.y + phi.z * phi.z;
+    double a, b;
+    if (t2 < 1e-4) {
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0;
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0;
+    } else {
+        const double t = std::sqrt(t2);
+        a = std::sin(t) / t;
+        b = (1.0 - std::cos(t)) / t2;
+    }
+    const Vec3 c1 = cross(phi, q);
+    const Vec3 c2 = cross(phi, c1);
+    return {q.x + a * c1.x + b * c2.x, q.y + a * c1.y + b * c2.y, q.z + a * c1.z + b * c2.z};
+}
+
+// Backward propagation (FAST-LIO2, Xu et al. T-RO 2022 §IV-B.2). A point measured at t in
+// IMU interval j (t_j ≤ t < t_{j+1}; before t_1 → 0, after the last start → the last) sees
+// R(t) = R_j Exp(ω_j τ), p(t) = p_j + v_j τ + ½ a_j τ², τ = t − t_j, and becomes
+// R_endᵀ (R(t) q + p(t) − p_end), q = R_LI x + t_LI its position in the IMU frame.
+py::array_t<double> deskew(const Arr& points, const Arr& times, const Arr& R_LI, const Arr& t_LI,
+                           const Arr& seg_t, const Arr& seg_R, const Arr& seg_p,
+                           const Arr& seg_v, const Arr& seg_w, const Arr& seg_acc,
+                           const Arr& R_end, const Arr& p_end) {
+    const py::ssize_t n = times.size();
+    const py::ssize_t m = seg_t.size();
+    const double* P = data_of(points, n, 3, "points");
+    const double* T = times.data();
+    const double* rli = data_of(R_LI, 3, 3, "R_LI");
+    const double* tli = data_of(t_LI, 1, 3, "t_LI");
+    const double* st = seg_t.data();
+    const double* sR = data_of(seg_R, m, 9, "seg_R");
+    const double* sp = data_of(seg_p, m, 3, "seg_p");
+    const double* sv = data_of(seg_v, m, 3, "seg_v");
+    const double* sw = data_of(seg_w, m, 3, "seg_w");
+    const double* sa = data_of(seg_acc, m, 3, "seg_acc");
+    const double* Re = data_of(R_end, 3, 3, "R_end");
+    const double* pe = data_of(p_end, 1, 3, "p_end");
+    if (m == 0) throw std::invalid_argument("deskew needs at least one interval");
+    py::array_t<double> out({n, py::ssize_t(3)});
+    double* O = out.mutable_data();
+    {
+        py::gil_scoped_release nogil;
+        // Per interval: A = R_endᵀR_j, b = R_endᵀ(p_j − p_end), c = R_endᵀv_j, d = R_endᵀa_j.
+        std::vector<double> A(9 * m), b(3 * m), c(3 * m), d(3 * m);
+        for (py::ssize_t j = 0; j < m; ++j) {
+            for (int r = 0; r < 3; ++r) {
+                for (int k = 0; k < 3; ++k) {
+                    double s = 0.0;
+                    for (int l = 0; l < 3; ++l) s += Re[3 * l + r] * sR[9 * j + 3 * l + k];
+                    A[9 * j + 3 * r + k] = s;
+                }
+                double sb = 0.0, sc = 0.0, sd = 0.0;
+                for (int l = 0; l < 3; ++l) {
+                    sb += Re[3 * l + r] * (sp[3 * j + l] - pe[l]);
+                    sc += Re[3 * l + r] * sv[3 * j + l];
+                    sd += Re[3 * l + r] * sa[3 * j + l];
+                }
+                b[3 * j + r] = sb;
+                c[3 * j + r] = sc;
+                d[3 * j + r] = sd;
+            }
+        }
+        for (py::ssize_t i = 0; i < n; ++i) {
+            const double t = T[i];
+            // j = how many interval starts after the first are ≤ t
+            const py::ssize_t j = std::upper_bound(st + 1, st + m, t) - (st + 1);
+            const double tau = t - st[j];
+            Vec3 q = matvec(rli, {P[3 * i], P[3 * i + 1], P[3 * i + 2]});
+            q = {q.x + tli[0], q.y + tli[1], q.z + tli[2]};
+            const Vec3 phi = {sw[3 * j] * tau, sw[3 * j + 1] * tau, sw[3 * j + 2] * tau};
+            const Vec3 y = matvec(&A[9 * j], rotate_by_rotvec(phi, q));
+            const double h = 0.5 * tau * tau;
+            O[3 * i] = y.x + b[3 * j] + c[3 * j] * tau + d[3 * j] * h;
+            O[3 * i + 1] = y.y + b[3 * j + 1] + c[3 * j + 1] * tau + d[3 * j + 1] * h;
+            O[3 * i + 2] = y.z + b[3 * j + 2] + c[3 * j + 2] * tau + d[3 * j + 2] * h;
+        }
+    }
+    return out;
+}
+
+// Voxel keys exactly as voxel_map.voxel_keys: floor(p / voxel) + 2²⁰, clipped to 21 bits
+// (a non-finite coordinate lands on 0, as numpy's cast then clip does).
+constexpr int kBits = 21;
+constexpr int64_t kOffset = int64_t(1) << 20;
+constexpr int64_t kMax = (int64_t(1) << kBits) - 1;
+
+inline int64_t axis_key(double v, double voxel) {
+    const double f = std::floor(v / voxel);
+    if (!std::isfinite(f)) return 0;
+    const double k = f + double(kOffset);
+    return k < 0.0 ? 0 : (k > double(kMax) ? kMax : int64_t(k));
+}
+
+inline uint64_t mix(uint64_t k) {  // splitmix64 finaliser: spreads packed keys over the table
+    k ^= k >> 30;
+    k *= 0xbf58476d1ce4e5b9ULL;
+    k ^= k >> 27;
+    k *= 0x94d049bb133111ebULL;
+    return k ^ (k >> 31);
+}
+
+// Centroid of the points (and mean value) of every occupied voxel, voxels in ascending key
+// order (the order np.unique gives), sums taken in point order (as np.bincount does).
+py::tuple voxel_centroids(const Arr& points, double voxel, const Arr& values, bool has_values) {
+    const py::ssize_t n = points.size() / 3;
+    const double* P = data_of(points, n, 3, "points");
+    const double* V = has_values ? data_of(values, n, 1, "values") : nullptr;
+    std::vector<int64_t> keys;
+    std::vector<double> sums;  // x, y, z, value per slot
+    std::vector<int64_t> counts;
+    std::vector<py::ssize_t> order;
+    {
+        py::gil_scoped_release nogil;
+        size_t cap = 16;
+        while (cap < size_t(2 * n)) cap <<= 1;
+        std::vector<int64_t> table(cap, -1);  // slot index per hash bucket
+        keys.reserve(n);
+        sums.reserve(4 * n);
+        counts.reserve(n);
+        for (py::ssize_t i = 0; i < n; ++i) {
+            const double* p = P + 3 * i;
+            const int64_t key = (axis_key(p[0], voxel) << (2 * kBits)) |
+                                (axis_key(p[1], voxel) << kBits) | axis_key(p[2], voxel);
+            size_t h = mix(uint64_t(key)) & (cap - 1);
+            while (table[h] >= 0 && keys[table[h]] != key) h = (h + 1) & (cap - 1);
+            int64_t s = table[h];
+            if (s < 0) {
+                s = table[h] = int64_t(keys.size());
+                keys.push_back(key);
+                counts.push_back(0);
+                sums.insert(sums.end(), {0.0, 0.0, 0.0, 0.0});
+            }
+            sums[4 * s] += p[0];
+            sums[4 * s + 1] += p[1];
+            sums[4 * s + 2] += p[2];
+            if (V) sums[4 * s + 3] += V[i];
+            counts[s] += 1;
+        }
+        order.resize(keys.size());
+        for (size_t s = 0; s < keys.size(); ++s) order[s] = py::ssize_t(s);
+        std::sort(order.begin(), order.end(),
+                  [&](py::ssize_t a, py::ssize_t b) { return keys[a] < keys[b]; });
+    }
+    const py::ssize_t m = py::ssize_t(order.size());
+    py::array_t<double> cen({m, py::ssize_t(3)});
+    py::array_t<double> val(m);
+    py::array_t<int64_t> cnt(m);
+    double* C = cen.mutable_data();
+    double* W = val.mutable_data();
+    int64_t* K = cnt.mutable_data();
+    for (py::ssize_t o = 0; o < m; ++o) {
+        const py::ssize_t s = order[o];
+        const double c = double(counts[s]);
+        C[3 * o] = sums[4 * s] / c;
+        C[3 * o + 1] = sums[4 * s + 1] / c;
+        C[3 * o + 2] = sums[4 * s + 2] / c;
+        W[o] = sums[4 * s + 3] / c;
+        K[o] = counts[s];
+    }
+    if (!has_values) return py::make_tuple(cen, py::none(), cnt);
+    return py::make_tuple(cen, val, cnt);
+}
+
+// Smallest-eigenvalue unit eigenvector and ascending eigenvalues of a symmetric 3×3 matrix,
+// as matching.eig_sym3: trigonometric eigenvalues (Smith, CACM 4(4), 1961), the vector as the
+// largest cross product of two rows of C − λI.
+void eig_sym3(const double c[6], double n_out[3], double lam_out[3]) {
+    const double c00 = c[0], c01 = c[1], c02 = c[2], c11 = c[3], c12 = c[4], c22 = c[5];
+    const double q = (c00 + c11 + c22) / 3.0;
+    const double p1 = c01 * c01 + c02 * c02 + c12 * c12;
+    const double p2 = (c00 - q) * (c00 - q) + (c11 - q) * (c11 - q) + (c22 - q) * (c22 - q) +
+                      2.0 * p1;
+    const double p = std::sqrt(std::max(p2 / 6.0, 1e-300));
+    const double b00 = (c00 - q) / p, b11 = (c11 - q) / p, b22 = (c22 - q) / p;
+    const double b01 = c01 / p, b02 = c02 / p, b12 = c12 / p;
+    const double det = b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) +
+                       b02 * (b01 * b12 - b11 * b02);
+    const double phi = std::acos(std::min(1.0, std::max(-1.0, det / 2.0))) / 3.0;
+    const double lam = q + 2.0 * p * std::cos(phi + 2.0 * M_PI / 3.0);
+    const double lam_max = q + 2.0 * p * std::cos(phi);
+    lam_out[0] = lam;
+    lam_out[1] = 3.0 * q - lam - lam_max;
+    lam_out[2] = lam_max;
+    const Vec3 r0 = {c00 - lam, c01, c02}, r1 = {c01, c11 - lam, c12}, r2 = {c02, c12, c22 - lam};
+    const Vec3 cands[3] = {cross(r0, r1), cross(r0, r2), cross(r1, r2)};
+    int best = 0;
+    double best_n = -1.0;
+    for (int k = 0; k < 3; ++k) {
+        const double v = cands[k].x * cands[k].x + cands[k].y * cands[k].y + cands[k].z * cands[k].z;
+        if (v > best_n) {
+            best_n = v;
+            best = k;
+        }
+    }
+    const double nv = std::sqrt(best_n);
+    if (nv < 1e-300) {
+        n_out[0] = 0.0, n_out[1] = 0.0, n_out[2] = 1.0;
+        return;
+    }
+    n_out[0] = cands[best].x / nv, n_out[1] = cands[best].y / nv, n_out[2] = cands[best].z / nv;
+}
+
+// Planes through the k neighbours of each query (FAST-LIO2 h_share_model's esti_plane test):
+// the k-th neighbour nearer than max_nn_dist2, every neighbour within plane_threshold of the
+// total-least-squares plane, λ_mid/λ_max ≥ min_spread. Returns the query rows that pass,
+// their unit normals, offsets (n·x + d = 0) and worst neighbour distances.
+py::tuple fit_planes(const Arr& nbrs, const Arr& d2, double max_nn_dist2, double plane_threshold,
+                     double min_spread) {
+    const py::ssize_t m = d2.shape(0);
+    const py::ssize_t k = d2.ndim() > 1 ? d2.shape(1) : 1;
+    const double* N = data_of(nbrs, m * k, 3, "nbrs");
+    const double* D = data_of(d2, m, k, "d2");
+    std::vector<int64_t> idx;
+    std::vector<double> normals, offsets, devs;
+    {
+        py::gil_scoped_release nogil;
+        idx.reserve(m);
+        normals.reserve(3 * m);
+        offsets.reserve(m);
+        devs.reserve(m);
+        for (py::ssize_t i = 0; i < m; ++i) {
+            bool near = true;
+            for (py::ssize_t j = 0; j < k; ++j) near &= (D[i * k + j] <= max_nn_dist2);
+            if (!near) continue;
+            const double* X = N + 3 * k * i;
+            double c[3] = {0.0, 0.0, 0.0};
+            for (py::ssize_t j = 0; j < k; ++j)
+                for (int a = 0; a < 3; ++a) c[a] += X[3 * j + a];
+            for (double& v : c) v /= double(k);
+            double cov[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            for (py::ssize_t j = 0; j < k; ++j) {
+                const double x = X[3 * j] - c[0], y = X[3 * j + 1] - c[1], z = X[3 * j + 2] - c[2];
+                cov[0] += x * x, cov[1] += x * y, cov[2] += x * z;
+                cov[3] += y * y, cov[4] += y * z, cov[5] += z * z;
+            }
+            double n[3], lam[3];
+            eig_sym3(cov, n, lam);
+            const double d = -(n[0] * c[0] + n[1] * c[1] + n[2] * c[2]);
+            double dev = 0.0;
+            for (py::ssize_t j = 0; j < k; ++j) {
+                const double e =
+                    std::abs(X[3 * j] * n[0] + X[3 * j + 1] * n[1] + X[3 * j + 2] * n[2] + d);
+                dev = std::max(dev, e);
+            }
+            const double spread = lam[1] / std::max(lam[2], 1e-300);
+            if (!(dev <= plane_threshold) || !(spread >= min_spread)) continue;
+            idx.push_back(i);
+            normals.insert(normals.end(), {n[0], n[1], n[2]});
+            offsets.push_back(d);
+            devs.push_back(dev);
+        }
+    }
+    const py::ssize_t g = py::ssize_t(idx.size());
+    py::array_t<int64_t> I(g);
+    py::array_t<double> Nn({g, py::ssize_t(3)}), Dd(g), Dv(g);
+    std::copy(idx.begin(), idx.end(), I.mutable_data());
+    std::copy(normals.begin(), normals.end(), Nn.mutable_data());
+    std::copy(offsets.begin(), offsets.end(), Dd.mutable_data());
+    std::copy(devs.begin(), devs.end(), Dv.mutable_data());
+    return py::make_tuple(I, Nn, Dd, Dv);
+}
+
+// The point-to-plane normal equations of one iteration: residual r = n·(R p + t) + d, kept by
+// FAST-LIO2's s-test 1 − 0.9|r|/√range > s_test; H row [p × Rᵀn, n] (right perturbation
+// R·Exp(δθ)); weights = prior (may be empty) × Cauchy(r / robust) when robust > 0.
+// Returns HᵀWH (6×6), HᵀWr (6), the number of residuals and Σ 1/(1 + (r/c)²).
+py::tuple accumulate(const Arr& pts, const Arr& normals, const Arr& offsets, const Arr& sqrt_range,
+                     const Arr& prior, const Arr& R, const Arr& t, double s_test, double robust,
+                     double inlier_c) {
+    const py::ssize_t g = offsets.size();
+    const double* X = data_of(pts, g, 3, "pts");
+    const double* Nn = data_of(normals, g, 3, "normals");
+    const double* Dd = offsets.data();
+    const double* S = data_of(sqrt_range, g, 1, "sqrt_range");
+    const double* W = prior.size() ? data_of(prior, g, 1, "prior") : nullptr;
+    const double* Rm = data_of(R, 3, 3, "R");
+    const double* tv = data_of(t, 1, 3, "t");
+    double hth[36] = {0.0};
+    double htz[6] = {0.0};
+    int64_t count = 0;
+    double inliers = 0.0;
+    {
+        py::gil_scoped_release nogil;
+        for (py::ssize_t i = 0; i < g; ++i) {
+            const Vec3 p = {X[3 * i], X[3 * i + 1], X[3 * i + 2]};
+            const Vec3 n = {Nn[3 * i], Nn[3 * i + 1], Nn[3 * i + 2]};
+            const Vec3 q = matvec(Rm, p);
+            const double r = n.x * (q.x + tv[0]) + n.y * (q.y + tv[1]) + n.z * (q.z + tv[2]) + Dd[i];
+            if (!(1.0 - 0.9 * std::abs(r) / S[i] > s_test)) continue;
+            const Vec3 rtn = {Rm[0] * n.x + Rm[3] * n.y + Rm[6] * n.z,
+                              Rm[1] * n.x + Rm[4] * n.y + Rm[7] * n.z,
+                              Rm[2] * n.x + Rm[5] * n.y + Rm[8] * n.z};
+            const Vec3 a = cross(p, rtn);
+            const double h[6] = {a.x, a.y, a.z, n.x, n.y, n.z};
+            double w = W ? W[i] : 1.0;
+            if (robust > 0.0) w *= 1.0 / (1.0 + (r / robust) * (r / robust));
+            for (int u = 0; u < 6; ++u) {
+                const double wh = w * h[u];
+                for (int v = u; v < 6; ++v) hth[6 * u + v] += wh * h[v];
+                htz[u] += wh * r;
+            }
+            inliers += 1.0 / (1.0 + (r / inlier_c) * (r / inlier_c));
+            ++count;
+        }
+        for (int u = 0; u < 6; ++u)
+            for (int v = 0; v < u; ++v) hth[6 * u + v] = hth[6 * v + u];
+    }
+    py::array_t<double> H({py::ssize_t(6), py::ssize_t(6)}), z(6);
+    std::copy(hth, hth + 36, H.mutable_data());
+    std::copy(htz, htz + 6, z.mutable_data());
+    return py::make_tuple(H, z, count, inliers);
+}
+
+
+// livox CustomMsg points (offset_time u32 ns, x y z f32, reflectivity tag line u8; 19 bytes
+// apart in ROS1, 20 in CDR) → the LidarScan arrays in one pass, dropping non-returns exactly
+// as codec._valid_mask does (0 < x²+y²+z² < inf, in float32). The numpy path is
+// codec.decode_custom's structured view.
+template <typename T>
+inline T load(const uint8_t* p, bool swap) {
+    T v;
+    std::memcpy(&v, p, sizeof(T));
+    if (swap) {
+        uint8_t b[sizeof(T)];
+        std::memcpy(b, &v, sizeof(T));
+        std::reverse(b, b + sizeof(T));
+        std::memcpy(&v, b, sizeof(T));
+    }
+    return v;
+}
+
+py::tuple custom_points(const py::buffer& buf, py::ssize_t offset, py::ssize_t n,
+                        py::ssize_t stride, bool big_endian) {
+    const py::buffer_info info = buf.request();
+    if (offset < 0 || n < 0 || stride < 19 || (n > 0 && offset + (n - 1) * stride + 19 > info.size))
+        throw std::invalid_argument("CustomMsg points run past the message");
+    const uint8_t* base = static_cast<const uint8_t*>(info.ptr) + offset;
+    py::array_t<float> pts({n, py::ssize_t(3)});
+    py::array_t<float> off(n), inten(n);
+    py::array_t<uint8_t> tag(n), line(n);
+    float* P = pts.mutable_data();
+    float* O = off.mutable_data();
+    float* I = inten.mutable_data();
+    uint8_t* T = tag.mutable_data();
+    uint8_t* L = line.mutable_data();
+    py::ssize_t kept = 0;
+    {
+        py::gil_scoped_release nogil;
+        for (py::ssize_t i = 0; i < n; ++i) {
+            const uint8_t* p = base + i * stride;
+            const float x = load<float>(p + 4, big_endian), y = load<float>(p + 8, big_endian),
+                        z = load<float>(p + 12, big_endian);
+            const float r2 = x * x + y * y + z * z;
+            if (!(r2 > 0.0f && r2 < std::numeric_limits<float>::infinity())) continue;
+            P[3 * kept] = x, P[3 * kept + 1] = y, P[3 * kept + 2] = z;
+            O[kept] = float(double(load<uint32_t>(p, big_endian)) * 1e-9);
+            I[kept] = float(p[16]);
+            T[kept] = p[17];
+            L[kept] = p[18];
+            ++kept;
+        }
+    }
+    if (kept < n) {
+        pts.resize({kept, py::ssize_t(3)});
+        for (auto* a : {&off, &inten}) a->resize({kept});
+        for (auto* a : {&tag, &line}) a->resize({kept});
+    }
+    return py::make_tuple(pts, off, inten, tag, line);
+}
+
+// Exact k-nearest-neighbour index over the thinned map (one point per map voxel), the
+// compiled alternative to VoxelMap's two cKDTrees. Points live in cells of 2×2×2 map voxels
+// (≤ 8 each) in an open-addressing hash, so an insertion or a removal touches one cell and
+// nothing is ever rebuilt (the role of FAST-LIO2's ikd-Tree, Cai et al. arXiv 2102.10808,
+// laid out like Faster-LIO's iVox, Bai et al. RA-L 2022, but searched exactly: rings of cells
+// around the query's cell are visited until the k-th distance is below the distance to
+// everything not yet visited).
+class VoxelIndex {
+   public:
+    explicit VoxelIndex(double voxel) : voxel_(voxel), side_(2.0 * voxel) { rehash(1024); }
+
+    // Put points at their map voxels (given by packed voxel_keys), replacing what was there.
+    void set(const py::array_t<int64_t, py::array::c_style | py::array::forcecast>& keys,
+             const Arr& points) {
+        const py::ssize_t n = keys.size();
+        const int64_t* K = keys.data();
+        const double* P = data_of(points, n, 3, "points");
+        py::gil_scoped_release nogil;
+        for (py::ssize_t i = 0; i < n; ++i) {
+            int64_t ck;
+            int slot;
+            split(K[i], ck, slot);
+            int32_t c = find(ck);
+            if (c < 0) c = add_cell(ck);
+            Cell& cell = cells_[c];
+            if (!(cell.mask & (1u << slot))) {
+                if (cell.mask == 0) --dead_;
+                ++size_;
+            }
+            cell.mask |= 1u << slot;
+            std::copy(P + 3 * i, P + 3 * i + 3, cell.p + 3 * slot);
+        }
+    }
+
+    void remove(const py::array_t<int64_t, py::array::c_style | py::array::forcecast>& keys) {
+        const py::ssize_t n = keys.size();
+        const int64_t* K = keys.data();
+        py::gil_scoped_release nogil;
+        for (py::ssize_t i = 0; i < n; ++i) {
+            int64_t ck;
+            int slot;
+            split(K[i], ck, slot);
+            const int32_t c = find(ck);
+            if (c < 0 || !(cells_[c].mask & (1u << slot))) continue;
+            cells_[c].mask &= ~(1u << slot);
+            --size_;
+            if (cells_[c].mask == 0) ++dead_;
+        }
+        if (dead_ > 1024 && dead_ > live_cells()) compact();
+    }
+
+    // (M, k, 3) neighbours and (M, k) squared distances, ascending, exact for every row whose
+    // k-th neighbour is within max_d2; other rows have a k-th distance beyond max_d2 too (or
+    // inf, point 0, where fewer than k were found), so the callers reject the same rows.
+    py::tuple knn(const Arr& queries, int k, double max_d2) const {
+        if (k < 1 || k > 32) throw std::invalid_argument("k must be in 1..32");
+        const py::ssize_t m = queries.size() / 3;
+        const double* Q = data_of(queries, m, 3, "queries");
+        py::array_t<double> pts({m, py::ssize_t(k), py::ssize_t(3)});
+        py::array_t<double> d2({m, py::ssize_t(k)});
+        double* OP = pts.mutable_data();
+        double* OD = d2.mutable_data();
+        {
+            py::gil_scoped_release nogil;
+            for (py::ssize_t i = 0; i < m; ++i) query(Q + 3 * i, k, max_d2, OP + 3 * k * i, OD + k * i);
+        }
+        return py::make_tuple(pts, d2);
+    }
+
+    py::ssize_t size() const { return size_; }
+
+   private:
+    struct Cell {
+        int64_t key;
+        uint32_t mask;
+        double p[24];
+    };
+
+    void split(int64_t key, int64_t& cell_key, int& slot) const {
+        const int64_t i = (key >> (2 * kBits)) & kMax, j = (key >> kBits) & kMax, l = key & kMax;
+        cell_key = ((i >> 1) << (2 * kBits)) | ((j >> 1) << kBits) | (l >> 1);
+        slot = int((i & 1) | ((j & 1) << 1) | ((l & 1) << 2));
+    }
+
+    int32_t find(int64_t ck) const {  // the table holds the keys: no cell is touched
+        size_t h = mix(uint64_t(ck)) & (table_.size() - 1);
+        while (true) {
+            const Slot& e = table_[h];
+            if (e.cell < 0) return -1;
+            if (e.key == ck) return e.cell;
+            h = (h + 1) & (table_.size() - 1);
+        }
+    }
+
+    int32_t add_cell(int64_t ck) {
+        if (2 * (cells_.size() + 1) > table_.size()) rehash(2 * table_.size());
+        const int32_t c = int32_t(cells_.size());
+        cells_.push_back(Cell{ck, 0u, {}});
+        ++dead_;  // empty until set() fills a slot
+        insert_slot(ck, c);
+        const int64_t a[3] = {(ck >> (2 * kBits)) & kMax, (ck >> kBits) & kMax, ck & kMax};
+        for (int d = 0; d < 3; ++d) lo_[d] = std::min(lo_[d], a[d]), hi_[d] = std::max(hi_[d], a[d]);
+        return c;
+    }
+
+    void insert_slot(int64_t ck, int32_t c) {
+        size_t h = mix(uint64_t(ck)) & (table_.size() - 1);
+        while (table_[h].cell >= 0) h = (h + 1) & (table_.size() - 1);
+        table_[h] = Slot{ck, c};
+    }
+
+    void rehash(size_t cap) {
+        table_.assign(cap, Slot{0, -1});
+        for (size_t c = 0; c < cells_.size(); ++c) insert_slot(cells_[c].key, int32_t(c));
+    }
+
+    int64_t live_cells() const { return int64_t(cells_.size()) - dead_; }
+
+    void compact() {  // drop empty cells (the window moved on), shrink the bounds
+        std::vector<Cell> keep;
+        keep.reserve(size_t(live_cells()));
+        for (const Cell& c : cells_)
+            if (c.mask) keep.push_back(c);
+        cells_.swap(keep);
+        dead_ = 0;
+        size_t cap = 1024;
+        while (cap < 2 * cells_.size()) cap <<= 1;
+        rehash(cap);
+        for (int d = 0; d < 3; ++d) lo_[d] = kMax, hi_[d] = 0;
+        for (const Cell& c : cells_) {
+            const int64_t a[3] = {(c.key >> (2 * kBits)) & kMax, (c.key >> kBits) & kMax, c.key & kMax};
+            for (int d = 0; d < 3; ++d) lo_[d] = std::min(lo_[d], a[d]), hi_[d] = std::max(hi_[d], a[d]);
+        }
+    }
+
+    void query(const double* q, int k, double max_d2, double* out_p, double* out_d) const {
+        double bd[32];  // best squared distances (ascending) and their points
+        const double* bp[32];
+        int found = 0;
+        int64_t c0[3];
+        double margin = std::numeric_limits<double>::infinity();
+        for (int a = 0; a < 3; ++a) {
+            c0[a] = axis_key(q[a], voxel_) >> 1;
+            const double lo = (double(c0[a] * 2) - double(kOffset)) * voxel_;
+            margin = std::min(margin, std::min(q[a] - lo, lo + side_ - q[a]));
+        }
+        margin = std::max(margin, 0.0);
+        for (int64_t r = 0;; ++r) {
+            for (int64_t dx = -r; dx <= r; ++dx) {
+                for (int64_t dy = -r; dy <= r; ++dy) {
+                    const bool edge = (dx == -r || dx == r || dy == -r || dy == r);
+                    for (int64_t dz = -r; dz <= r; dz += (edge ? 1 : 2 * r)) {
+                        visit(c0[0] + dx, c0[1] + dy, c0[2] + dz, q, k, max_d2, bd, bp, found);
+                    }
+                }
+            }
+            // Everything unvisited is at least this far: stop once the k-th is nearer, or
+            // once nothing within max_d2 can be left, or the rings cover the whole map.
+            const double lb = double(r) * side_ + margin;
+            if (found == k && bd[k - 1] <= lb * lb) break;
+            if (lb * lb > max_d2) break;
+            bool covers = true;
+            for (int a = 0; a < 3; ++a) covers &= (c0[a] - r <= lo_[a] && c0[a] + r >= hi_[a]);
+            if (covers) break;
+        }
+        for (int j = 0; j < k; ++j) {
+            if (j < found) {
+                out_d[j] = bd[j];
+                std::copy(bp[j], bp[j] + 3, out_p + 3 * j);
+            } else {
+                out_d[j] = std::numeric_limits<double>::infinity();
+                out_p[3 * j] = out_p[3 * j + 1] = out_p[3 * j + 2] = 0.0;
+            }
+        }
+    }
+
+    void visit(int64_t i, int64_t j, int64_t l, const double* q, int k, double max_d2,
+               double* bd, const double** bp, int& found) const {
+        if (i < 0 || j < 0 || l < 0 || i > kMax || j > kMax || l > kMax) return;
+        // Skip a cell whose box is farther than the k-th best or than max_d2 (a row whose
+        // k-th neighbour is beyond max_d2 is rejected whichever far points it gets).
+        const int64_t cc[3] = {i, j, l};
+        double b2 = 0.0;
+        for (int a = 0; a < 3; ++a) {
+            const double lo = (double(cc[a] * 2) - double(kOffset)) * voxel_;
+            const double e = std::max({lo - q[a], q[a] - lo - side_, 0.0});
+            b2 += e * e;
+        }
+        if (b2 > max_d2 || (found == k && b2 >= bd[k - 1])) return;
+        const int32_t c = find((i << (2 * kBits)) | (j << kBits) | l);
+        if (c < 0) return;
+        const Cell& cell = cells_[c];
+        for (uint32_t mask = cell.mask; mask; mask &= mask - 1) {
+            const int s = __builtin_ctz(mask);
+            const double* p = cell.p + 3 * s;
+            const double dx = p[0] - q[0], dy = p[1] - q[1], dz = p[2] - q[2];
+            const double d = dx * dx + dy * dy + dz * dz;
+            if (found == k && d >= bd[k - 1]) continue;
+            int at = found < k ? found++ : k - 1;
+            while (at > 0 && bd[at - 1] > d) {
+                bd[at] = bd[at - 1];
+                bp[at] = bp[at - 1];
+                --at;
+            }
+            bd[at] = d;
+            bp[at] = p;
+        }
+    }
+
+    double voxel_, side_;
+    std::vector<Cell> cells_;
+    struct Slot {
+        int64_t key;
+        int32_t cell;
+    };
+    std::vector<Slot> table_;
+    py::ssize_t size_ = 0;
+    int64_t dead_ = 0;
+    int64_t lo_[3] = {kMax, kMax, kMax}, hi_[3] = {0, 0, 0};
+};
+
+}  // namespace
+
+PYBIND11_MODULE(_core, m) {
+    m.doc() = "luojia-map compiled per-point kernels (numpy references in the library)";
+    m.def("deskew", &deskew, "Backward-propagation undistortion to the scan end (IMU frame).");
+    m.def("voxel_centroids", &voxel_centroids, py::arg("points"), py::arg("voxel"),
+          py::arg("values"), py::arg("has_values"), "Per-voxel centroids, sorted by key.");
+    m.def("fit_planes", &fit_planes, "Neighbour planes that pass the validity tests.");
+    m.def("accumulate", &accumulate, "Point-to-plane normal equations of one iteration.");
+    m.def("custom_points", &custom_points, py::arg("buf"), py::arg("offset"), py::arg("n"),
+          py::arg("stride"), py::arg("big_endian"), "livox CustomMsg points, returns only.");
+    py::class_<VoxelIndex>(m, "VoxelIndex", "Exact k-NN over one point per map voxel.")
+        .def(py::init<double>(), py::arg("voxel"))
+        .def("set", &VoxelIndex::set, py::arg("keys"), py::arg("points"))
+        .def("remove", &VoxelIndex::remove, py::arg("keys"))
+        .def("knn", &VoxelIndex::knn, py::arg("queries"), py::arg("k"), py::arg("max_d2"))
+        .def("__len__", &VoxelIndex::size);
+}

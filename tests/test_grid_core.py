@@ -1,0 +1,151 @@
+"""The compiled occupancy core against the numpy reference: the same cells, bit for bit.
+
+Both cores must agree exactly (same known cells, same float32 log-odds, same block slots and
+counters) after any sequence of scans, since the compiled one only moves the reference's
+arithmetic into C++ to run it without the GIL.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import luojia_map.grid.occupancy as occ
+from luojia_map.grid.occupancy import OccupancyGrid
+
+pytest.importorskip("luojia_map.grid._grid_core")
+if occ._grid_core is None:
+    pytest.skip("luojia_map.grid._grid_core is an old build", allow_module_level=True)
+
+
+def _grids(resolution: float, **kwargs: object) -> list[OccupancyGrid]:
+    return [
+        OccupancyGrid(resolution, core="numpy", **kwargs),  # type: ignore[arg-type]
+        OccupancyGrid(resolution, core="compiled", **kwargs),  # type: ignore[arg-type]
+    ]
+
+
+def assert_same(ref: OccupancyGrid, got: OccupancyGrid) -> None:
+    assert (ref.num_scans, ref.num_points, ref.num_updates) == (
+        got.num_scans,
+        got.num_points,
+        got.num_updates,
+    )
+    n = ref._nblocks
+    assert got._nblocks == n
+    np.testing.assert_array_equal(got._slot_bkey[:n], ref._slot_bkey[:n])  # same slot order
+    k_ref, l_ref = ref.known()
+    k_got, l_got = got.known()
+    np.testing.assert_array_equal(k_got, k_ref)
+    np.testing.assert_array_equal(l_got.view(np.int32), l_ref.view(np.int32))  # bit for bit
+
+
+def _insert_all(grids: list[OccupancyGrid], origin: np.ndarray, pts: np.ndarray) -> None:
+    for g in grids:
+        g.insert_scan(origin, pts)
+    for g in grids[1:]:
+        assert_same(grids[0], g)
+
+
+def test_cores_are_named() -> None:
+    assert OccupancyGrid(core="numpy").core_name == "numpy"
+    assert OccupancyGrid(core="compiled").core_name == "compiled"
+    assert OccupancyGrid().core_name == "compiled"
+    with pytest.raises(ValueError, match="core"):
+        OccupancyGrid(core="fortran")
+
+
+@pytest.mark.parametrize("resolution", [0.1, 0.25])
+def test_random_scans_match(resolution: float) -> None:
+    """Mixed clouds: far rays, returns at the origin, NaN/inf rows, duplicates, long rays."""
+    rng = np.random.default_rng(3)
+    grids = _grids(resolution, max_range=6.0)
+    for _ in range(6):
+        origin = rng.uniform(-1, 1, 3)
+        d = rng.normal(size=(3000, 3))
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        pts = origin + d * rng.uniform(0.0, 9.0, (3000, 1))  # a third beyond max_range
+        pts[:50] = origin  # returns at the origin: a hit, no ray
+        pts[50:60] = np.nan
+        pts[60, 1] = np.inf
+        pts[61:70] = pts[100:109]  # duplicated returns
+        pts[70:80] = origin + 1e-7 * d[70:80]  # shorter than the 1e-6 cell floor of the unit
+        _insert_all(grids, origin, rng.permutation(pts))
+
+
+def test_dense_and_thinned_scans_match() -> None:
+    """Enough rays for the distance-band thinning, free_ray_voxel of one cell, fine steps."""
+    rng = np.random.default_rng(5)
+    grids = _grids(0.1, free_ray_voxel=0.1, ray_step=0.03, max_range=None)
+    for _ in range(3):
+        origin = rng.normal(0, 0.2, 3)
+        d = rng.normal(size=(20000, 3))
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        pts = origin + d * rng.uniform(0.5, 4.0, (20000, 1))
+        _insert_all(grids, origin, pts)
+
+
+def test_edge_cases_match() -> None:
+    grids = _grids(0.1)
+    o = np.array([0.05, 0.05, 0.05])
+    _insert_all(grids, o, np.zeros((0, 3)))  # empty: not counted
+    _insert_all(grids, o, np.full((4, 3), np.nan))  # nothing finite: not counted
+    _insert_all(grids, np.array([np.nan, 0, 0]), np.ones((3, 3)))  # no origin: not counted
+    _insert_all(grids, o, o[None])  # the origin only
+    _insert_all(grids, o, np.array([[100.0, 0.05, 0.05]]))  # one truncated ray, no hit
+    _insert_all(grids, o, np.array([[-0.35, -0.05, 0.65]], np.float32))  # float32 input
+    pts = np.array([[3.05, 1.0, -2.0], [3.05, 1.0, -2.0], [0.0, 0.0, 0.0]])
+    _insert_all(grids, o, pts[:, ::-1].copy()[:, ::-1])  # non-contiguous input
+    for g in grids:  # out of the key range: counted, raises, changes no cell
+        with pytest.raises(ValueError, match="cannot be keyed"):
+            g.insert_scan(np.array([3300.0, 0.0, 0.0]), np.array([[3270.0, 0.0, 0.0]]))
+    for g in grids[1:]:
+        assert_same(grids[0], g)
+
+
+def test_simulated_lab_scans_match() -> None:
+    """Consecutive MID-360 scans of the simulator's lab from ground-truth poses."""
+    from luojia_map.sim import simulate
+
+    sim = simulate("lab", "gentle", 0.8, 0)
+    grids = _grids(0.1)
+    coarse = _grids(0.2, max_range=3.0)  # many truncated rays
+    n = 0
+    for origin, pts in sim.world_scans():
+        _insert_all(grids, origin, pts)
+        _insert_all(coarse, origin, pts)
+        n += 1
+    assert n >= 5
+    assert grids[0].num_known > 10000
+
+
+def test_compiled_core_releases_the_gil() -> None:
+    """A Python thread keeps running while the core casts: the point of the compiled core."""
+    import threading
+    import time
+
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(50000, 3))
+    pts = d / np.linalg.norm(d, axis=1)[:, None] * 4.0
+    g = OccupancyGrid(0.05, core="compiled", free_ray_voxel=0.05, ray_step=0.02, max_range=None)
+    ticks = 0
+    done = threading.Event()
+
+    def count() -> None:
+        nonlocal ticks
+        while not done.is_set():
+            ticks += 1
+
+    t = threading.Thread(target=count)
+    t.start()
+    time.sleep(0.01)
+    before = ticks
+    w = time.perf_counter()
+    g.insert_scan(np.zeros(3), pts)
+    spent = time.perf_counter() - w
+    seen = ticks - before
+    done.set()
+    t.join()
+    # Holding the GIL the whole time would leave the counter a few switch intervals (5 ms).
+    assert spent > 0.02
+    assert seen > 1000

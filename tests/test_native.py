@@ -1,0 +1,185 @@
+"""The compiled kernels (luojia_map._core) against their numpy references, on the same data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from luojia_map import native
+from luojia_map.config import MapConfig
+from luojia_map.lio.ieskf import ImuNoise, Segments, propagate
+from luojia_map.lio.matching import PointToPlane
+from luojia_map.lio.scan import undistort
+from luojia_map.lio.state import DIM, NavState
+from luojia_map.lio.synthetic import AnalyticMotion
+from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample
+from luojia_map.pipeline import run_odometry
+from luojia_map.sim import simulate
+
+pytest.importorskip("luojia_map._core", reason="the compiled core is not built (make setup)")
+
+
+def _both(fn):
+    """fn() with the compiled kernels, then with numpy forced."""
+    fast = fn()
+    with native.numpy_only():
+        ref = fn()
+    return fast, ref
+
+
+def test_numpy_only_switches_and_restores() -> None:
+    assert native.name() == "compiled"
+    with native.numpy_only():
+        assert native.name() == "numpy" and native.kernels() is None
+    assert native.name() == "compiled"
+
+
+def _segments(t_end: float, rate: float, rng: np.random.Generator) -> tuple:
+    mot = AnalyticMotion(rest=0.0, pos_amp=(2.0, 1.0, 0.5), ang_amp=(2.5, 0.6, 0.6))
+    knots = np.arange(t_end - 0.1, t_end + 1e-9, 1.0 / rate)
+    gyro, accel = mot.imu(knots)
+    R0, p0 = mot.pose(knots[:1])
+    x = NavState(R=R0[0], p=p0[0], v=mot.velocity(knots[:1])[0])
+    xe, _, seg = propagate(x, np.eye(DIM), knots, gyro, accel, ImuNoise())
+    return xe, seg
+
+
+@pytest.mark.parametrize("rate", [200.0, 12.0])  # 12 Hz: long intervals, exact Rodrigues
+def test_deskew_matches_numpy(rate: float) -> None:
+    rng = np.random.default_rng(3)
+    xe, seg = _segments(1.3, rate, rng)
+    n = 20000
+    pts = rng.normal(size=(n, 3)) * 6.0
+    times = rng.uniform(1.19, 1.31, n)  # unsorted, and some outside the knots on both sides
+    fast, ref = _both(lambda: undistort(pts, times, seg, xe.R, xe.p))
+    # numpy's small-angle series (|ω|τ < 0.05) is the only difference: ≤ |ωτ|³/6 ≈ 2.1e-5
+    # of the range; the compiled kernel is exact
+    rel = np.linalg.norm(fast - ref, axis=1) / np.linalg.norm(pts, axis=1)
+    assert np.max(rel) < 2.1e-5
+    assert np.median(rel) < 1e-7
+
+
+def test_deskew_of_a_single_interval_is_one_rigid_motion() -> None:
+    seg = Segments(
+        t=np.array([0.0]),
+        R=np.eye(3)[None],
+        p=np.zeros((1, 3)),
+        v=np.array([[1.0, 0.0, 0.0]]),
+        w=np.array([[0.0, 0.0, np.pi]]),  # half a turn per second: the exact branch
+        acc=np.zeros((1, 3)),
+    )
+    pts = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    out = undistort(pts, np.array([0.5, 0.5]), seg, np.eye(3), np.zeros(3))
+    # at t = 0.5 the body has turned 90° and moved 0.5 m along x
+    assert np.allclose(out, [[0.5, 1.0, 0.0], [-1.5, 0.0, 0.0]], atol=1e-12)
+
+
+def test_voxel_centroids_equal_numpy_bit_for_bit() -> None:
+    rng = np.random.default_rng(4)
+    pts = np.concatenate(
+        [
+            rng.normal(size=(30000, 3)) * 3.0,
+            rng.uniform(-0.5, 0.5, (500, 3)) * 1e-3,  # many points in the voxels at the origin
+            [[3e5, -3e5, 1.0]],  # beyond the 21-bit key range: clipped, as numpy clips
+        ]
+    )
+    vals = rng.uniform(0, 255, len(pts))
+    (c1, v1, n1), (c0, v0, n0) = _both(lambda: voxel_downsample(pts, 0.2, vals, return_counts=True))
+    assert np.array_equal(n1, n0) and np.array_equal(c1, c0) and np.array_equal(v1, v0)
+    (c1, v1), (c0, v0) = _both(lambda: voxel_downsample(pts, 0.5))
+    assert v1 is None and v0 is None and np.array_equal(c1, c0)
+
+
+def _matching_case(rng: np.random.Generator) -> tuple[VoxelMap, np.ndarray, NavState]:
+    """A map of three noisy walls, a scan of them, and a pose slightly off."""
+    walls = []
+    for axis in range(3):
+        p = rng.uniform(-4, 4, (6000, 3))
+        p[:, axis] = 4.0 + rng.normal(0, 0.01, 6000)
+        walls.append(p)
+    vmap = VoxelMap(voxel=0.2)
+    vmap.insert(np.concatenate(walls))
+    scan = np.concatenate(walls)[rng.choice(18000, 3000, replace=False)]
+    scan += rng.normal(0, 0.3, scan.shape) * (rng.uniform(size=(3000, 1)) < 0.05)  # outliers
+    x = NavState(R=np.eye(3), p=np.array([0.02, -0.01, 0.015]))
+    return vmap, scan, x
+
+
+@pytest.mark.parametrize("sigma, robust", [(0.02, 0.05), (0.0, 0.0)])
+def test_plane_matches_and_normal_equations_match_numpy(sigma: float, robust: float) -> None:
+    rng = np.random.default_rng(5)
+    vmap, scan, x = _matching_case(rng)
+    weights = rng.uniform(0.5, 1.5, len(scan))
+
+    def run() -> tuple:
+        meas = PointToPlane(
+            vmap,
+            scan,
+            np.linalg.norm(scan, axis=1),
+            plane_threshold=0.05,
+            s_test=0.9,
+            robust=robust,
+            weights=weights,
+            plane_sigma=sigma,
+        )
+        hth, htz, m, info = meas(x)
+        return meas._idx, meas._n, hth, htz, m, info["inliers"]
+
+    (i1, n1, H1, z1, m1, in1), (i0, n0, H0, z0, m0, in0) = _both(run)
+    assert np.array_equal(i1, i0) and m1 == m0 and m1 > 2000
+    assert np.max(np.abs(n1 - n0)) < 1e-9
+    assert np.allclose(H1, H0, rtol=1e-10, atol=1e-9)
+    assert np.allclose(z1, z0, rtol=1e-10, atol=1e-12)
+    assert in1 == pytest.approx(in0, rel=1e-12)
+
+
+def test_odometry_is_the_same_with_either_kernels() -> None:
+    """Four seconds of aggressive flight: the estimates differ by numpy's small-angle deskew
+    series (a few µm) and floating-point rounding, nothing else.
+
+    The numpy map rebuilds its one tree at every insertion here: its default second tree
+    searches points where they were at its last rebuild (the running means move them a
+    little since), while the compiled index always searches where they are.
+    """
+    sim = simulate("lab", "aggressive", 4.0, seed=1)
+    msgs = list(sim.messages())
+    cfg = MapConfig().with_overrides({"map.single_tree_max": 10**9})
+    fast, ref = _both(lambda: run_odometry(msgs, cfg))
+    assert fast.report["scans"] == ref.report["scans"] > 15
+    err = np.abs(fast.trajectory.positions - ref.trajectory.positions).max()
+    assert err < 1e-5, f"{err:.2e} m"  # measured 1.8e-6
+    assert fast.report.get("kernels") == "compiled" and ref.report.get("kernels") == "numpy"
+
+
+def test_voxel_index_knn_equals_the_trees_through_updates_and_crops() -> None:
+    """Exact k-NN: the compiled index returns the two-tree search's neighbours for every
+    query whose 5th neighbour is within max_d2, as the map is averaged, grown and cropped."""
+    rng = np.random.default_rng(6)
+
+    def build() -> list[tuple[np.ndarray, np.ndarray]]:
+        vmap = VoxelMap(voxel=0.2, window_side=12.0, min_rebuild=50, single_tree_max=500)
+        out = []
+        for step in range(12):
+            centre = np.array([1.5 * step, 0.0, 0.0])
+            pts = centre + rng.uniform(-4, 4, (4000, 3))
+            pts[:2000, 2] = -1.0 + rng.normal(0, 0.01, 2000)  # a floor, seen again and again
+            vmap.insert(pts)
+            vmap.follow(centre)  # the window moves on: old points leave the searched map
+            q = centre + rng.uniform(-5, 5, (1500, 3))
+            q[:500, 2] = -1.0
+            out.append(vmap.knn(q, 5, 2.0))
+        return out
+
+    state = rng.bit_generator.state
+    fast = build()
+    rng.bit_generator.state = state
+    with native.numpy_only():
+        ref = build()
+    checked = 0
+    for (p1, d1), (p0, d0) in zip(fast, ref, strict=True):
+        ok = d0[:, -1] <= 2.0
+        assert np.array_equal(d1[:, -1] <= 2.0, ok)  # the same rows pass the distance test
+        assert np.allclose(d1[ok], d0[ok], rtol=0, atol=1e-12)
+        assert np.allclose(p1[ok], p0[ok], rtol=0, atol=1e-12)
+        checked += int(ok.sum())
+    assert checked > 5000

@@ -183,3 +183,48 @@ def test_voxel_index_knn_equals_the_trees_through_updates_and_crops() -> None:
         assert np.allclose(p1[ok], p0[ok], rtol=0, atol=1e-12)
         checked += int(ok.sum())
     assert checked > 5000
+
+
+def test_preprocess_matches_numpy() -> None:
+    """Blind, range, tag, NaN and time filters and every-n-th: the same points, bit for bit."""
+    from luojia_map.lio.scan import preprocess
+    from luojia_map.types import LidarScan
+
+    rng = np.random.default_rng(8)
+    n = 20000
+    pts = (rng.normal(size=(n, 3)) * rng.uniform(0.1, 60.0, (n, 1))).astype(np.float32)
+    pts[::97] = 0.0
+    pts[5::101, 1] = np.nan
+    offsets = rng.uniform(0, 0.1, n).astype(np.float32)
+    offsets[7::89] = np.inf
+    tag = rng.integers(0, 256, n).astype(np.uint8)
+    scan = LidarScan.from_points(12.5, pts, offsets, rng.uniform(0, 255, n), tag)
+    for nth in (1, 3):
+        for drop in (True, False):
+            fast, ref = _both(lambda: preprocess(scan, 0.5, 40.0, drop, nth))  # noqa: B023
+            for a, b in zip(fast, ref, strict=True):
+                assert a.dtype == b.dtype and np.array_equal(a, b)
+            assert 1000 < len(fast[0]) < n
+
+
+@pytest.mark.parametrize("with_gap", [False, True])
+def test_propagation_matches_numpy(with_gap: bool) -> None:
+    """State, covariance and the deskew segments of 0.5 s of aggressive motion."""
+    mot = AnalyticMotion(rest=0.0, pos_amp=(2.0, 1.0, 0.5), ang_amp=(2.5, 0.6, 0.6))
+    knots = np.arange(1.0, 1.5 + 1e-9, 0.005)
+    gyro, accel = mot.imu(knots)
+    R0, p0 = mot.pose(knots[:1])
+    x = NavState(R=R0[0], p=p0[0], v=mot.velocity(knots[:1])[0], bg=np.full(3, 0.01))
+    x.ba = np.array([0.05, -0.02, 0.03])
+    rng = np.random.default_rng(9)
+    A = rng.normal(size=(DIM, DIM))
+    P = A @ A.T * 1e-4
+    gap = np.zeros(len(knots) - 1, bool)
+    if with_gap:
+        gap[40:60] = True
+    (x1, P1, s1), (x0, P0, s0) = _both(lambda: propagate(x, P, knots, gyro, accel, ImuNoise(), gap))
+    assert np.allclose(x1.R, x0.R, atol=1e-12) and np.allclose(x1.p, x0.p, atol=1e-12)
+    assert np.allclose(x1.v, x0.v, atol=1e-12)
+    assert np.allclose(P1, P0, rtol=1e-9, atol=1e-15)
+    for name in ("t", "R", "p", "v", "w", "acc"):
+        assert np.allclose(getattr(s1, name), getattr(s0, name), atol=1e-12), name

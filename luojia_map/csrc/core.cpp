@@ -9,6 +9,8 @@
 //   accumulate        luojia_map.lio.matching.PointToPlane.__call__ (the 6×6 sums)
 //   VoxelIndex        luojia_map.mapping.voxel_map.VoxelMap's two cKDTrees (exact k-NN)
 //   custom_points     luojia_map.io.codec.decode_custom's structured-array decoding
+//   select_points     luojia_map.lio.scan.preprocess
+//   propagate         luojia_map.lio.ieskf.propagate
 //
 // Every kernel releases the GIL: the occupancy grid runs on another thread meanwhile.
 
@@ -16,6 +18,7 @@
 #include <pybind11/pybind11.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -131,6 +134,160 @@ py::array_t<double> deskew(const Arr& points, const Arr& times, const Arr& R_LI,
         }
     }
     return out;
+}
+
+// ---------------------------------------------------------------- IMU propagation
+
+using M3 = std::array<double, 9>;
+
+inline M3 mul3(const M3& A, const M3& B) {
+    M3 C{};
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c)
+            C[3 * r + c] = A[3 * r] * B[c] + A[3 * r + 1] * B[3 + c] + A[3 * r + 2] * B[6 + c];
+    return C;
+}
+
+// I + a[φ]× + b[φ]×², the shape of both Exp (a = sinθ/θ, b = (1−cosθ)/θ²) and the right
+// Jacobian (−(1−cosθ)/θ², (θ−sinθ)/θ³), with geometry.so3_exp's and right_jacobians' series
+// below θ = 1e-6.
+inline M3 rodrigues(const double* phi, bool jacobian) {
+    const double t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2];
+    const double th = std::sqrt(t2);
+    double a, b;
+    if (th < 1e-6) {
+        a = jacobian ? -(0.5 - t2 / 24.0) : 1.0 - t2 / 6.0;
+        b = jacobian ? 1.0 / 6.0 - t2 / 120.0 : 0.5 - t2 / 24.0;
+    } else {
+        a = jacobian ? -(1.0 - std::cos(th)) / t2 : std::sin(th) / th;
+        b = jacobian ? (th - std::sin(th)) / (t2 * th) : (1.0 - std::cos(th)) / t2;
+    }
+    const double x = phi[0], y = phi[1], z = phi[2];
+    const M3 K = {0, -z, y, z, 0, -x, -y, x, 0};
+    const M3 K2 = mul3(K, K);
+    M3 out{};
+    for (int i = 0; i < 9; ++i) out[i] = a * K[i] + b * K2[i] + (i % 4 == 0 ? 1.0 : 0.0);
+    return out;
+}
+
+// Forward propagation over the knots t (m+1) from the state at t[0]: ieskf.propagate's
+// numpy reference, interval by interval (FAST-LIO2 T-RO 2022 §IV-B, eqs. 2-8; right
+// perturbation, error state [δθ δp δv δbg δba δg]). Interval j uses the mean of its end
+// samples, the exact rotation for a constant rate, the specific force rotated at the
+// mid-attitude; a gap interval holds the rate at zero world acceleration. P ← F P Fᵀ + Q_d.
+py::tuple propagate(const Arr& R0, const Arr& p0, const Arr& v0, const Arr& bg, const Arr& ba,
+                    const Arr& g, const Arr& P0, const Arr& t, const Arr& gyro, const Arr& accel,
+                    const Arr& noise, const py::array_t<bool, py::array::c_style | py::array::forcecast>& gap) {
+    constexpr int D = 18;
+    const py::ssize_t m = t.size() - 1;
+    if (m < 1) throw std::invalid_argument("propagate needs at least two knots");
+    const double* T = t.data();
+    const double* G = data_of(gyro, m + 1, 3, "gyro");
+    const double* A = data_of(accel, m + 1, 3, "accel");
+    const double* Pin = data_of(P0, D, D, "P");
+    const double* nz = data_of(noise, 1, 4, "noise");
+    const bool* gp = gap.data();
+    if (gap.size() != m) throw std::invalid_argument("gap: one flag per interval");
+    M3 R;
+    std::copy(data_of(R0, 3, 3, "R"), R0.data() + 9, R.begin());
+    const double* bgv = data_of(bg, 1, 3, "bg");
+    const double* bav = data_of(ba, 1, 3, "ba");
+    const double* gv = data_of(g, 1, 3, "g");
+    double pv[3], vv[3];
+    std::copy(data_of(p0, 1, 3, "p"), p0.data() + 3, pv);
+    std::copy(data_of(v0, 1, 3, "v"), v0.data() + 3, vv);
+    py::array_t<double> Rs({m, py::ssize_t(3), py::ssize_t(3)}), ps({m, py::ssize_t(3)}),
+        vs({m, py::ssize_t(3)}), ws({m, py::ssize_t(3)}), accs({m, py::ssize_t(3)});
+    py::array_t<double> Pout({py::ssize_t(D), py::ssize_t(D)});
+    double* oR = Rs.mutable_data();
+    double* op = ps.mutable_data();
+    double* ov = vs.mutable_data();
+    double* ow = ws.mutable_data();
+    double* oa = accs.mutable_data();
+    double* PO = Pout.mutable_data();
+    {
+        py::gil_scoped_release nogil;
+        std::vector<double> P(Pin, Pin + D * D), F(D * D), FP(D * D);
+        for (py::ssize_t j = 0; j < m; ++j) {
+            const double dt = T[j + 1] - T[j];
+            double w[3], a[3], phi[3], hphi[3];
+            for (int k = 0; k < 3; ++k) {
+                w[k] = 0.5 * (G[3 * j + k] + G[3 * j + 3 + k]) - bgv[k];
+                a[k] = 0.5 * (A[3 * j + k] + A[3 * j + 3 + k]) - bav[k];
+                phi[k] = w[k] * dt;
+                hphi[k] = 0.5 * phi[k];
+            }
+            const M3 E = rodrigues(phi, false), H = rodrigues(hphi, false);
+            const M3 J = rodrigues(phi, true);
+            const M3 Rm = mul3(R, H);
+            if (gp[j])  // no IMU data: a specific force that cancels gravity
+                for (int k = 0; k < 3; ++k)
+                    a[k] = -(Rm[k] * gv[0] + Rm[3 + k] * gv[1] + Rm[6 + k] * gv[2]);
+            double acc[3];
+            for (int k = 0; k < 3; ++k)
+                acc[k] = gp[j] ? 0.0 : Rm[3 * k] * a[0] + Rm[3 * k + 1] * a[1] + Rm[3 * k + 2] * a[2] + gv[k];
+            std::copy(R.begin(), R.end(), oR + 9 * j);
+            for (int k = 0; k < 3; ++k) {
+                op[3 * j + k] = pv[k];
+                ov[3 * j + k] = vv[k];
+                ow[3 * j + k] = w[k];
+                oa[3 * j + k] = acc[k];
+                pv[k] += vv[k] * dt + 0.5 * acc[k] * dt * dt;
+                vv[k] += acc[k] * dt;
+            }
+            // F_x (T-RO 2022 eq. 7): dv/dθ = −R [H a]× dt, the force at the mid-attitude.
+            const double ha[3] = {H[0] * a[0] + H[1] * a[1] + H[2] * a[2],
+                                  H[3] * a[0] + H[4] * a[1] + H[5] * a[2],
+                                  H[6] * a[0] + H[7] * a[1] + H[8] * a[2]};
+            const M3 S = {0, -ha[2], ha[1], ha[2], 0, -ha[0], -ha[1], ha[0], 0};
+            const M3 RS = mul3(R, S);
+            std::fill(F.begin(), F.end(), 0.0);
+            for (int i = 0; i < D; ++i) F[D * i + i] = 1.0;
+            auto block = [&](int r0, int c0, int r, int c) -> double& { return F[D * (r0 + r) + c0 + c]; };
+            for (int r = 0; r < 3; ++r) {
+                for (int c = 0; c < 3; ++c) {
+                    const double dvdth = -RS[3 * r + c] * dt;
+                    block(0, 0, r, c) = E[3 * c + r];  // Exp(φ)ᵀ
+                    block(0, 9, r, c) = -J[3 * r + c] * dt;
+                    block(3, 0, r, c) = 0.5 * dvdth * dt;
+                    block(3, 12, r, c) = -0.5 * Rm[3 * r + c] * dt * dt;
+                    block(6, 0, r, c) = dvdth;
+                    block(6, 12, r, c) = -Rm[3 * r + c] * dt;
+                }
+                block(3, 6, r, r) = dt;
+                block(3, 15, r, r) = 0.5 * dt * dt;
+                block(6, 15, r, r) = dt;
+            }
+            for (int r = 0; r < D; ++r)  // FP = F P
+                for (int c = 0; c < D; ++c) {
+                    double s = 0.0;
+                    for (int k = 0; k < D; ++k) s += F[D * r + k] * P[D * k + c];
+                    FP[D * r + c] = s;
+                }
+            for (int r = 0; r < D; ++r)  // P = FP Fᵀ
+                for (int c = 0; c < D; ++c) {
+                    double s = 0.0;
+                    for (int k = 0; k < D; ++k) s += FP[D * r + k] * F[D * c + k];
+                    P[D * r + c] = s;
+                }
+            const double q[4] = {nz[0] * nz[0] * dt, nz[1] * nz[1] * dt, nz[2] * nz[2] * dt,
+                                 nz[3] * nz[3] * dt};
+            for (int k = 0; k < 3; ++k) {
+                P[D * k + k] += q[0];                  // gyro → δθ
+                P[D * (6 + k) + 6 + k] += q[1];        // accel → δv
+                P[D * (9 + k) + 9 + k] += q[2];        // gyro bias walk
+                P[D * (12 + k) + 12 + k] += q[3];      // accel bias walk
+            }
+            R = mul3(R, E);
+        }
+        for (int r = 0; r < D; ++r)
+            for (int c = 0; c < D; ++c) PO[D * r + c] = 0.5 * (P[D * r + c] + P[D * c + r]);
+    }
+    py::array_t<double> Rn({py::ssize_t(3), py::ssize_t(3)}), pn(3), vn(3);
+    std::copy(R.begin(), R.end(), Rn.mutable_data());
+    std::copy(pv, pv + 3, pn.mutable_data());
+    std::copy(vv, vv + 3, vn.mutable_data());
+    return py::make_tuple(Rn, pn, vn, Pout, Rs, ps, vs, ws, accs);
 }
 
 // Voxel keys exactly as voxel_map.voxel_keys: floor(p / voxel) + 2²⁰, clipped to 21 bits
@@ -366,6 +523,53 @@ py::tuple accumulate(const Arr& pts, const Arr& normals, const Arr& offsets, con
     return py::make_tuple(H, z, count, inliers);
 }
 
+
+// The points a scan registers (scan.preprocess): finite, 0 < r² in [blind², max_range²] with
+// r² = (x² + y²) + z² in float64, a Livox tag whose bits 4-5 are 00 or 01 (when asked), a
+// finite time; then every n-th of those. Returns float64 points, absolute times, intensity.
+py::tuple select_points(const py::array_t<float, py::array::c_style | py::array::forcecast>& pts,
+                        const py::array_t<float, py::array::c_style | py::array::forcecast>& offsets,
+                        const py::array_t<float, py::array::c_style | py::array::forcecast>& intensity,
+                        const py::array_t<uint8_t, py::array::c_style | py::array::forcecast>& tag,
+                        double t0, double blind, double max_range, bool drop_noise_tags,
+                        int64_t every_nth) {
+    const py::ssize_t n = offsets.size();
+    if (pts.size() != 3 * n || intensity.size() != n || tag.size() != n)
+        throw std::invalid_argument("select_points: fields of different lengths");
+    const float* P = pts.data();
+    const float* O = offsets.data();
+    const float* I = intensity.data();
+    const uint8_t* T = tag.data();
+    std::vector<py::ssize_t> keep;
+    {
+        py::gil_scoped_release nogil;
+        keep.reserve(n);
+        const double lo = blind * blind, hi = max_range * max_range;
+        int64_t seen = 0;
+        const int64_t step = std::max<int64_t>(every_nth, 1);
+        for (py::ssize_t i = 0; i < n; ++i) {
+            const double x = P[3 * i], y = P[3 * i + 1], z = P[3 * i + 2];
+            const double r2 = (x * x + y * y) + z * z;
+            if (!(std::isfinite(r2) && r2 >= lo && r2 <= hi && r2 > 0.0)) continue;
+            if (drop_noise_tags && (T[i] & 0x30) != 0x00 && (T[i] & 0x30) != 0x10) continue;
+            if (!std::isfinite(O[i])) continue;
+            if (seen++ % step == 0) keep.push_back(i);
+        }
+    }
+    const py::ssize_t k = py::ssize_t(keep.size());
+    py::array_t<double> out_p({k, py::ssize_t(3)}), out_t(k);
+    py::array_t<float> out_i(k);
+    double* OP = out_p.mutable_data();
+    double* OT = out_t.mutable_data();
+    float* OI = out_i.mutable_data();
+    for (py::ssize_t j = 0; j < k; ++j) {
+        const py::ssize_t i = keep[j];
+        OP[3 * j] = P[3 * i], OP[3 * j + 1] = P[3 * i + 1], OP[3 * j + 2] = P[3 * i + 2];
+        OT[j] = t0 + double(O[i]);
+        OI[j] = I[i];
+    }
+    return py::make_tuple(out_p, out_t, out_i);
+}
 
 // livox CustomMsg points (offset_time u32 ns, x y z f32, reflectivity tag line u8; 19 bytes
 // apart in ROS1, 20 in CDR) → the LidarScan arrays in one pass, dropping non-returns exactly
@@ -653,6 +857,8 @@ PYBIND11_MODULE(_core, m) {
           py::arg("values"), py::arg("has_values"), "Per-voxel centroids, sorted by key.");
     m.def("fit_planes", &fit_planes, "Neighbour planes that pass the validity tests.");
     m.def("accumulate", &accumulate, "Point-to-plane normal equations of one iteration.");
+    m.def("propagate", &propagate, "IESKF forward propagation over IMU knots.");
+    m.def("select_points", &select_points, "The points a scan registers (scan.preprocess).");
     m.def("custom_points", &custom_points, py::arg("buf"), py::arg("offset"), py::arg("n"),
           py::arg("stride"), py::arg("big_endian"), "livox CustomMsg points, returns only.");
     py::class_<VoxelIndex>(m, "VoxelIndex", "Exact k-NN over one point per map voxel.")

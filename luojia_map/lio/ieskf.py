@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from luojia_map import native
 from luojia_map.geometry import skew, so3_exp
 from luojia_map.lio.state import (
     BA,
@@ -75,7 +76,8 @@ def propagate(
     (trapezoid), rotation integrated exactly for a constant rate and the specific force
     rotated at the interval's mid-attitude. Intervals flagged in ``gap`` (no IMU data) hold
     the rate and assume zero world acceleration (constant velocity), so a dropped IMU stream
-    degrades gracefully while the covariance grows with Δt.
+    degrades gracefully while the covariance grows with Δt. The compiled kernel, when
+    built, runs the same steps interval by interval (no (M, 18, 18) stacks).
     """
     t = np.asarray(t, dtype=float)
     m = len(t) - 1
@@ -83,6 +85,15 @@ def propagate(
     if m <= 0:
         e = np.zeros((0, 3))
         return x, P.copy(), Segments(t[:0], np.zeros((0, 3, 3)), e, e, e, e)
+    gap = np.zeros(m, bool) if gap is None else np.asarray(gap, bool)
+    core = native.kernels()
+    if core is not None and P.shape == (DIM, DIM):  # the same steps, compiled
+        q = np.array([noise.gyro, noise.accel, noise.gyro_bias, noise.accel_bias])
+        gyro, accel = np.asarray(gyro, float), np.asarray(accel, float)
+        x.R, x.p, x.v, P, *seg = core.propagate(
+            x.R, x.p, x.v, x.bg, x.ba, x.g, P, t, gyro, accel, q, gap
+        )
+        return x, P, Segments(t[:-1].copy(), *seg)
     dts = np.diff(t)
     w = 0.5 * (gyro[:-1] + gyro[1:]) - x.bg
     a = 0.5 * (accel[:-1] + accel[1:]) - x.ba
@@ -90,7 +101,6 @@ def propagate(
     exps = so3_exp(phi)
     half = so3_exp(0.5 * phi)
     jrs = right_jacobians(phi)
-    gap = np.zeros(m, bool) if gap is None else np.asarray(gap, bool)
     # Attitudes at the interval starts: a chain of 3×3 products, the only sequential part.
     Rs = np.empty((m, 3, 3))
     R = x.R

@@ -23,10 +23,16 @@ def preprocess(
     Drops non-finite and zero points, points inside the blind radius or beyond range, Livox
     noise tags (FAST-LIO2 keeps tag & 0x30 ∈ {0x00, 0x10}), then keeps every n-th point.
     """
-    pts = np.asarray(scan.points, dtype=np.float64)
-    if len(pts) == 0:
+    if scan.num_points == 0:
         return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.float32)
-    r2 = np.einsum("ij,ij->i", pts, pts)
+    core = native.kernels()
+    if core is not None:
+        return core.select_points(
+            scan.points, scan.offsets, scan.intensity, scan.tag, scan.t0, blind, max_range,
+            drop_noise_tags, every_nth,
+        )  # fmt: skip
+    pts = np.asarray(scan.points, dtype=np.float64)
+    r2 = (pts[:, 0] * pts[:, 0] + pts[:, 1] * pts[:, 1]) + pts[:, 2] * pts[:, 2]
     ok = np.isfinite(r2) & (r2 >= blind * blind) & (r2 <= max_range * max_range) & (r2 > 0)
     if drop_noise_tags:
         t = np.asarray(scan.tag) & 0x30

@@ -151,30 +151,42 @@ def test_odometry_is_the_same_with_either_kernels() -> None:
     assert fast.report.get("kernels") == "compiled" and ref.report.get("kernels") == "numpy"
 
 
-def test_voxel_index_knn_equals_the_trees_through_updates_and_crops() -> None:
-    """Exact k-NN: the compiled index returns the two-tree search's neighbours for every
-    query whose 5th neighbour is within max_d2, as the map is averaged, grown and cropped."""
+@pytest.mark.parametrize("rule", ["mean", "nearest"])
+def test_compiled_map_equals_numpy_through_updates_and_crops(rule: str) -> None:
+    """The compiled table holds the numpy table's voxels, points, intensities and counts,
+    and its exact k-NN returns the two-tree search's neighbours for every query whose 5th
+    neighbour is within max_d2, as the map is averaged, grown and cropped."""
     rng = np.random.default_rng(6)
 
-    def build() -> list[tuple[np.ndarray, np.ndarray]]:
-        vmap = VoxelMap(voxel=0.2, window_side=12.0, min_rebuild=50, single_tree_max=500)
+    def build() -> tuple[list, VoxelMap]:
+        vmap = VoxelMap(
+            voxel=0.2, window_side=12.0, min_rebuild=50, single_tree_max=500, rule=rule,
+            mean_cap=5,
+        )  # fmt: skip
         out = []
         for step in range(12):
             centre = np.array([1.5 * step, 0.0, 0.0])
             pts = centre + rng.uniform(-4, 4, (4000, 3))
             pts[:2000, 2] = -1.0 + rng.normal(0, 0.01, 2000)  # a floor, seen again and again
-            vmap.insert(pts)
+            vmap.insert(pts, rng.uniform(0, 255, len(pts)))
             vmap.follow(centre)  # the window moves on: old points leave the searched map
             q = centre + rng.uniform(-5, 5, (1500, 3))
             q[:500, 2] = -1.0
             out.append(vmap.knn(q, 5, 2.0))
-        return out
+        return out, vmap
 
     state = rng.bit_generator.state
-    fast = build()
+    fast, m1 = build()
     rng.bit_generator.state = state
     with native.numpy_only():
-        ref = build()
+        ref, m0 = build()
+    assert m1._index is not None and m0._index is None
+    for a, b in zip((m1.keys, m1.points, m1.intensity, m1.counts),
+                    (m0.keys, m0.points, m0.intensity, m0.counts), strict=True):  # fmt: skip
+        assert np.array_equal(a, b)
+    assert m1.archived == m0.archived > 0
+    for a, b in zip(m1.all_points(), m0.all_points(), strict=True):
+        assert np.array_equal(a, b)
     checked = 0
     for (p1, d1), (p0, d0) in zip(fast, ref, strict=True):
         ok = d0[:, -1] <= 2.0

@@ -638,44 +638,136 @@ class VoxelIndex {
    public:
     explicit VoxelIndex(double voxel) : voxel_(voxel), side_(2.0 * voxel) { rehash(1024); }
 
-    // Put points at their map voxels (given by packed voxel_keys), replacing what was there.
-    void set(const py::array_t<int64_t, py::array::c_style | py::array::forcecast>& keys,
-             const Arr& points) {
-        const py::ssize_t n = keys.size();
-        const int64_t* K = keys.data();
+    // Insert world points under the thinning rule (voxel_map.VoxelMap.insert): among new
+    // points sharing a voxel the one nearest its centre (the first on ties); into an empty
+    // voxel it enters with count 1; into a held one, "mean" moves the point by
+    // 1/(min(count, cap − 1) + 1) of the difference (count capped at cap), "nearest" keeps
+    // whichever is nearer the centre (with its intensity). Returns the number of new voxels.
+    int64_t insert(const Arr& points,
+                   const py::array_t<float, py::array::c_style | py::array::forcecast>& intensity,
+                   bool mean, int32_t mean_cap) {
+        const py::ssize_t n = points.size() / 3;
         const double* P = data_of(points, n, 3, "points");
+        if (intensity.size() != n) throw std::invalid_argument("intensity: one per point");
+        const float* I = intensity.data();
+        int64_t added = 0;
         py::gil_scoped_release nogil;
+        // best point per voxel of this batch: key → (index, distance²) in a scratch hash
+        size_t cap = 16;
+        while (cap < size_t(2 * n)) cap <<= 1;
+        std::vector<int64_t> hk(cap, -1);
+        std::vector<py::ssize_t> hi(cap);
+        std::vector<double> hd(cap);
+        std::vector<size_t> used;
+        used.reserve(n);
         for (py::ssize_t i = 0; i < n; ++i) {
+            const double* q = P + 3 * i;
+            const int64_t key = pack(q);
+            const double d = centre_dist2(q);
+            size_t h = mix(uint64_t(key)) & (cap - 1);
+            while (hk[h] >= 0 && hk[h] != key) h = (h + 1) & (cap - 1);
+            if (hk[h] < 0) {
+                hk[h] = key, hi[h] = i, hd[h] = d;
+                used.push_back(h);
+            } else if (d < hd[h]) {
+                hi[h] = i, hd[h] = d;
+            }
+        }
+        for (size_t h : used) {
+            const py::ssize_t i = hi[h];
             int64_t ck;
             int slot;
-            split(K[i], ck, slot);
+            split(hk[h], ck, slot);
             int32_t c = find(ck);
             if (c < 0) c = add_cell(ck);
             Cell& cell = cells_[c];
+            double* mp = cell.p + 3 * slot;
             if (!(cell.mask & (1u << slot))) {
                 if (cell.mask == 0) --dead_;
-                ++size_;
+                cell.mask |= 1u << slot;
+                std::copy(P + 3 * i, P + 3 * i + 3, mp);
+                cell.inten[slot] = I[i];
+                cell.count[slot] = 1;
+                ++size_, ++added;
+            } else if (mean) {
+                const double w = 1.0 / (double(std::min(cell.count[slot], mean_cap - 1)) + 1.0);
+                for (int a = 0; a < 3; ++a) mp[a] += w * (P[3 * i + a] - mp[a]);
+                cell.count[slot] = std::min(cell.count[slot] + 1, mean_cap);
+            } else if (hd[h] < centre_dist2(mp)) {
+                std::copy(P + 3 * i, P + 3 * i + 3, mp);
+                cell.inten[slot] = I[i];
             }
-            cell.mask |= 1u << slot;
-            std::copy(P + 3 * i, P + 3 * i + 3, cell.p + 3 * slot);
         }
+        return added;
     }
 
-    void remove(const py::array_t<int64_t, py::array::c_style | py::array::forcecast>& keys) {
-        const py::ssize_t n = keys.size();
-        const int64_t* K = keys.data();
-        py::gil_scoped_release nogil;
-        for (py::ssize_t i = 0; i < n; ++i) {
-            int64_t ck;
-            int slot;
-            split(K[i], ck, slot);
-            const int32_t c = find(ck);
-            if (c < 0 || !(cells_[c].mask & (1u << slot))) continue;
-            cells_[c].mask &= ~(1u << slot);
-            --size_;
-            if (cells_[c].mask == 0) ++dead_;
+    // Remove the points outside the cube |x − centre|∞ ≤ half; returns them and their
+    // intensities (voxel_map.VoxelMap.follow archives them).
+    py::tuple crop(const Arr& centre, double half) {
+        const double* c = data_of(centre, 1, 3, "centre");
+        std::vector<double> pts;
+        std::vector<float> inten;
+        {
+            py::gil_scoped_release nogil;
+            for (Cell& cell : cells_) {
+                for (uint32_t mask = cell.mask; mask; mask &= mask - 1) {
+                    const int s = __builtin_ctz(mask);
+                    const double* q = cell.p + 3 * s;
+                    if (std::abs(q[0] - c[0]) <= half && std::abs(q[1] - c[1]) <= half &&
+                        std::abs(q[2] - c[2]) <= half)
+                        continue;
+                    pts.insert(pts.end(), q, q + 3);
+                    inten.push_back(cell.inten[s]);
+                    cell.mask &= ~(1u << s);
+                    --size_;
+                    if (cell.mask == 0) ++dead_;
+                }
+            }
+            if (dead_ > 1024 && dead_ > live_cells()) compact();
         }
-        if (dead_ > 1024 && dead_ > live_cells()) compact();
+        const py::ssize_t k = py::ssize_t(inten.size());
+        py::array_t<double> P({k, py::ssize_t(3)});
+        py::array_t<float> I(k);
+        std::copy(pts.begin(), pts.end(), P.mutable_data());
+        std::copy(inten.begin(), inten.end(), I.mutable_data());
+        return py::make_tuple(P, I);
+    }
+
+    // The whole table in ascending voxel-key order (as voxel_map's numpy table): keys,
+    // points, intensities, observation counts.
+    py::tuple table() const {
+        struct Row {
+            int64_t key;
+            int32_t cell;
+            int slot;
+        };
+        std::vector<Row> rows;
+        rows.reserve(size_);
+        for (size_t c = 0; c < cells_.size(); ++c) {
+            const int64_t k = cells_[c].key;
+            const int64_t ci = (k >> (2 * kBits)) & kMax, cj = (k >> kBits) & kMax, cl = k & kMax;
+            for (uint32_t mask = cells_[c].mask; mask; mask &= mask - 1) {
+                const int s = __builtin_ctz(mask);
+                const int64_t key = (((ci << 1) | (s & 1)) << (2 * kBits)) |
+                                    (((cj << 1) | ((s >> 1) & 1)) << kBits) | ((cl << 1) | (s >> 2));
+                rows.push_back({key, int32_t(c), s});
+            }
+        }
+        std::sort(rows.begin(), rows.end(), [](const Row& a, const Row& b) { return a.key < b.key; });
+        const py::ssize_t n = py::ssize_t(rows.size());
+        py::array_t<int64_t> K(n);
+        py::array_t<double> P({n, py::ssize_t(3)});
+        py::array_t<float> I(n);
+        py::array_t<int32_t> C(n);
+        for (py::ssize_t o = 0; o < n; ++o) {
+            const Cell& cell = cells_[rows[o].cell];
+            const int s = rows[o].slot;
+            K.mutable_data()[o] = rows[o].key;
+            std::copy(cell.p + 3 * s, cell.p + 3 * s + 3, P.mutable_data() + 3 * o);
+            I.mutable_data()[o] = cell.inten[s];
+            C.mutable_data()[o] = cell.count[s];
+        }
+        return py::make_tuple(K, P, I, C);
     }
 
     // (M, k, 3) neighbours and (M, k) squared distances, ascending, exact for every row whose
@@ -702,8 +794,21 @@ class VoxelIndex {
     struct Cell {
         int64_t key;
         uint32_t mask;
-        double p[24];
+        double p[24];  // the slots' points, slot = (i & 1) | (j & 1) << 1 | (k & 1) << 2
+        float inten[8];
+        int32_t count[8];
     };
+
+    int64_t pack(const double* q) const {  // voxel_map.voxel_keys
+        return (axis_key(q[0], voxel_) << (2 * kBits)) | (axis_key(q[1], voxel_) << kBits) |
+               axis_key(q[2], voxel_);
+    }
+
+    double centre_dist2(const double* q) const {  // |q − voxel centre|², (x² + y²) + z²
+        double e[3];
+        for (int a = 0; a < 3; ++a) e[a] = q[a] - (std::floor(q[a] / voxel_) + 0.5) * voxel_;
+        return (e[0] * e[0] + e[1] * e[1]) + e[2] * e[2];
+    }
 
     void split(int64_t key, int64_t& cell_key, int& slot) const {
         const int64_t i = (key >> (2 * kBits)) & kMax, j = (key >> kBits) & kMax, l = key & kMax;
@@ -724,7 +829,7 @@ class VoxelIndex {
     int32_t add_cell(int64_t ck) {
         if (2 * (cells_.size() + 1) > table_.size()) rehash(2 * table_.size());
         const int32_t c = int32_t(cells_.size());
-        cells_.push_back(Cell{ck, 0u, {}});
+        cells_.push_back(Cell{ck, 0u, {}, {}, {}});
         ++dead_;  // empty until set() fills a slot
         insert_slot(ck, c);
         const int64_t a[3] = {(ck >> (2 * kBits)) & kMax, (ck >> kBits) & kMax, ck & kMax};
@@ -861,10 +966,12 @@ PYBIND11_MODULE(_core, m) {
     m.def("select_points", &select_points, "The points a scan registers (scan.preprocess).");
     m.def("custom_points", &custom_points, py::arg("buf"), py::arg("offset"), py::arg("n"),
           py::arg("stride"), py::arg("big_endian"), "livox CustomMsg points, returns only.");
-    py::class_<VoxelIndex>(m, "VoxelIndex", "Exact k-NN over one point per map voxel.")
+    py::class_<VoxelIndex>(m, "VoxelIndex", "The thinned map table with exact k-NN.")
         .def(py::init<double>(), py::arg("voxel"))
-        .def("set", &VoxelIndex::set, py::arg("keys"), py::arg("points"))
-        .def("remove", &VoxelIndex::remove, py::arg("keys"))
+        .def("insert", &VoxelIndex::insert, py::arg("points"), py::arg("intensity"),
+             py::arg("mean"), py::arg("mean_cap"))
+        .def("crop", &VoxelIndex::crop, py::arg("centre"), py::arg("half"))
+        .def("table", &VoxelIndex::table)
         .def("knn", &VoxelIndex::knn, py::arg("queries"), py::arg("k"), py::arg("max_d2"))
         .def("__len__", &VoxelIndex::size);
 }

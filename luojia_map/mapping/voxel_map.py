@@ -36,6 +36,13 @@ def voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
     return (ijk[:, 0] << (2 * _BITS)) | (ijk[:, 1] << _BITS) | ijk[:, 2]
 
 
+def _centre_dist2(points: np.ndarray, voxel: float) -> np.ndarray:
+    """Squared distance of points to their voxel centres, summed (x² + y²) + z² as the
+    compiled table does (einsum's order depends on numpy's build)."""
+    e = points - (np.floor(points / voxel) + 0.5) * voxel
+    return (e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1]) + e[:, 2] * e[:, 2]
+
+
 def voxel_downsample(
     points: np.ndarray,
     voxel: float,
@@ -112,10 +119,10 @@ class VoxelMap:
         self.rule = rule
         self.mean_cap = int(mean_cap)
         self.single_tree_max = int(single_tree_max)
-        self.keys = np.zeros(0, np.int64)  # sorted
-        self.points = np.zeros((0, 3))
-        self.intensity = np.zeros(0, np.float32)
-        self.counts = np.zeros(0, np.int32)
+        self._keys = np.zeros(0, np.int64)  # sorted
+        self._points = np.zeros((0, 3))
+        self._intensity = np.zeros(0, np.float32)
+        self._counts = np.zeros(0, np.int32)
         self._main: cKDTree | None = None
         self._main_pts = np.zeros((0, 3))
         self._main_keys = np.zeros(0, np.int64)
@@ -127,12 +134,37 @@ class VoxelMap:
         self._archive_int: list[np.ndarray] = []
         self.rebuilds = 0
         self._fresh = False
-        # The compiled exact k-NN index, updated in place (no tree rebuilds), when built.
+        # The compiled table with its exact k-NN, updated in place (no tree rebuilds).
         core = native.kernels()
         self._index = core.VoxelIndex(self.voxel) if core is not None else None
+        self._stale = False  # the compiled table changed since _table() copied it
 
     def __len__(self) -> int:
-        return len(self.keys)
+        return len(self._index) if self._index is not None else len(self._keys)
+
+    # The table, one row per voxel in ascending key order: the numpy arrays, or a copy of
+    # the compiled table taken when asked (tests, all_points) and kept until it changes.
+    @property
+    def keys(self) -> np.ndarray:
+        return self._table()[0]
+
+    @property
+    def points(self) -> np.ndarray:
+        return self._table()[1]
+
+    @property
+    def intensity(self) -> np.ndarray:
+        return self._table()[2]
+
+    @property
+    def counts(self) -> np.ndarray:
+        return self._table()[3]
+
+    def _table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if self._index is not None and self._stale:
+            self._keys, self._points, self._intensity, self._counts = self._index.table()
+            self._stale = False
+        return self._keys, self._points, self._intensity, self._counts
 
     @property
     def archived(self) -> int:
@@ -148,9 +180,11 @@ class VoxelMap:
             if intensity is None
             else np.asarray(intensity, np.float32)
         )
+        if self._index is not None:
+            self._stale = True
+            return int(self._index.insert(pts, inten, self.rule == "mean", self.mean_cap))
         keys = voxel_keys(pts, self.voxel)
-        centre = (np.floor(pts / self.voxel) + 0.5) * self.voxel
-        dist = np.einsum("ij,ij->i", pts - centre, pts - centre)
+        dist = _centre_dist2(pts, self.voxel)
         # Among new points sharing a voxel keep the one nearest its centre.
         order = np.lexsort((dist, keys))
         keys, pts, inten, dist = keys[order], pts[order], inten[order], dist[order]
@@ -159,59 +193,47 @@ class VoxelMap:
         keys, pts, inten, dist = keys[first], pts[first], inten[first], dist[first]
 
         self._fresh = False  # set again by a rebuild below
-        pos = np.searchsorted(self.keys, keys)
+        pos = np.searchsorted(self._keys, keys)
         exists = np.zeros(len(keys), bool)
-        inside = pos < len(self.keys)
-        exists[inside] = self.keys[pos[inside]] == keys[inside]
-        moved = np.zeros(0, np.int64)  # table rows whose point changed
+        inside = pos < len(self._keys)
+        exists[inside] = self._keys[pos[inside]] == keys[inside]
+        moved = False  # an averaged or replaced point
         if exists.any():
             ex = pos[exists]
             if self.rule == "mean":
-                c = self.counts[ex].astype(float)
+                c = self._counts[ex].astype(float)
                 w = 1.0 / (np.minimum(c, self.mean_cap - 1) + 1.0)
-                self.points[ex] += w[:, None] * (pts[exists] - self.points[ex])
-                self.counts[ex] = np.minimum(self.counts[ex] + 1, self.mean_cap)
-                moved = ex
+                self._points[ex] += w[:, None] * (pts[exists] - self._points[ex])
+                self._counts[ex] = np.minimum(self._counts[ex] + 1, self.mean_cap)
+                moved = True
             else:
-                old = self.points[ex]
-                old_c = (np.floor(old / self.voxel) + 0.5) * self.voxel
-                old_d = np.einsum("ij,ij->i", old - old_c, old - old_c)
-                better = dist[exists] < old_d
-                self.points[ex[better]] = pts[exists][better]
-                self.intensity[ex[better]] = inten[exists][better]
-                moved = ex[better]
+                better = dist[exists] < _centre_dist2(self._points[ex], self.voxel)
+                self._points[ex[better]] = pts[exists][better]
+                self._intensity[ex[better]] = inten[exists][better]
+                moved = bool(better.any())
         new = ~exists
         n_new = int(new.sum())
-        if self._index is not None:
-            self._index.set(self.keys[moved], self.points[moved])
-            if n_new:
-                self._index.set(keys[new], pts[new])
-                self.keys = np.insert(self.keys, pos[new], keys[new])
-                self.points = np.insert(self.points, pos[new], pts[new], axis=0)
-                self.intensity = np.insert(self.intensity, pos[new], inten[new])
-                self.counts = np.insert(self.counts, pos[new], np.ones(n_new, np.int32))
-            return n_new
         if n_new:
-            self.keys = np.insert(self.keys, pos[new], keys[new])
-            self.points = np.insert(self.points, pos[new], pts[new], axis=0)
-            self.intensity = np.insert(self.intensity, pos[new], inten[new])
-            self.counts = np.insert(self.counts, pos[new], np.ones(n_new, np.int32))
+            self._keys = np.insert(self._keys, pos[new], keys[new])
+            self._points = np.insert(self._points, pos[new], pts[new], axis=0)
+            self._intensity = np.insert(self._intensity, pos[new], inten[new])
+            self._counts = np.insert(self._counts, pos[new], np.ones(n_new, np.int32))
             self._recent_pts = np.concatenate([self._recent_pts, pts[new]])
             self._recent_keys = np.concatenate([self._recent_keys, keys[new]])
             limit = max(self.min_rebuild, self.rebuild_fraction * len(self._main_pts))
-            small = len(self.keys) <= self.single_tree_max  # a rebuild is cheaper than 2 trees
+            small = len(self._keys) <= self.single_tree_max  # a rebuild is cheaper than 2 trees
             if self._main is None or small or len(self._recent_pts) > limit:
                 self._rebuild()
             else:
                 self._recent = _tree(self._recent_pts)
-        elif len(moved) and len(self.keys) <= self.single_tree_max:
+        elif moved and len(self._keys) <= self.single_tree_max:
             self._rebuild()  # one-tree mode promises a tree on the live points
         return n_new
 
     def _rebuild(self) -> None:
         self._fresh = True
-        self._main_pts = self.points.copy()
-        self._main_keys = self.keys.copy()
+        self._main_pts = self._points.copy()
+        self._main_keys = self._keys.copy()
         self._main = _tree(self._main_pts) if len(self._main_pts) else None
         self._recent_pts = np.zeros((0, 3))
         self._recent_keys = np.zeros(0, np.int64)
@@ -231,12 +253,12 @@ class VoxelMap:
         if self._index is not None:
             return self._index.knn(q, k, max_d2)
         m = len(q)
-        if self._fresh and self._main is not None and len(self.keys) >= k:
+        if self._fresh and self._main is not None and len(self._keys) >= k:
             # The tree was built on the live table and nothing moved since: its indices and
             # distances are the answer (the common case: one tree rebuilt per insertion).
             d, i = self._main.query(q, k=k, workers=self.workers)
             d, i = d.reshape(m, k), i.reshape(m, k)
-            return self.points[i], d * d
+            return self._points[i], d * d
         parts_d, parts_k = [], []
         for tree, tkeys in ((self._main, self._main_keys), (self._recent, self._recent_keys)):
             if tree is None or len(tkeys) == 0:
@@ -254,7 +276,7 @@ class VoxelMap:
             d = np.take_along_axis(d, sel, axis=1)
             kd = np.take_along_axis(kd, sel, axis=1)
         # live coordinates by key (every indexed key is still in the table)
-        p = self.points[np.searchsorted(self.keys, kd)]
+        p = self._points[np.searchsorted(self._keys, kd)]
         d2 = np.einsum("mki,mki->mk", p - q[:, None, :], p - q[:, None, :])
         d2[~np.isfinite(d)] = np.inf
         order = np.argsort(d2, axis=1)  # ascending, as the one-tree and compiled answers
@@ -279,31 +301,30 @@ class VoxelMap:
         if np.max(np.abs(sensor - self._window_center)) < 0.25 * self.window_side:
             return 0
         self._window_center = sensor.copy()
-        keep = np.all(np.abs(self.points - sensor) <= 0.5 * self.window_side, axis=1)
+        if self._index is not None:
+            gone, gone_int = self._index.crop(sensor, 0.5 * self.window_side)
+            if len(gone):
+                self._stale = True
+                self._archive_pts.append(gone)
+                self._archive_int.append(gone_int)
+            return len(gone)
+        keep = np.all(np.abs(self._points - sensor) <= 0.5 * self.window_side, axis=1)
         dropped = int((~keep).sum())
         if dropped:
-            if self._index is not None:
-                self._index.remove(self.keys[~keep])
-            self._archive_pts.append(self.points[~keep])
-            self._archive_int.append(self.intensity[~keep])
-            self.keys = self.keys[keep]
-            self.points = self.points[keep]
-            self.intensity = self.intensity[keep]
-            self.counts = self.counts[keep]
-            if self._index is None:
-                self._rebuild()
+            self._archive_pts.append(self._points[~keep])
+            self._archive_int.append(self._intensity[~keep])
+            self._keys = self._keys[keep]
+            self._points = self._points[keep]
+            self._intensity = self._intensity[keep]
+            self._counts = self._counts[keep]
+            self._rebuild()
         return dropped
 
     def all_points(self) -> tuple[np.ndarray, np.ndarray]:
         """The whole thinned map (local window + archive), one point per voxel."""
-        pts = (
-            np.concatenate([self.points, *self._archive_pts]) if self._archive_pts else self.points
-        )
-        inten = (
-            np.concatenate([self.intensity, *self._archive_int])
-            if self._archive_int
-            else self.intensity
-        )
+        live, live_int = self.points, self.intensity
+        pts = np.concatenate([live, *self._archive_pts]) if self._archive_pts else live
+        inten = np.concatenate([live_int, *self._archive_int]) if self._archive_int else live_int
         if self._archive_pts:
             _, first = np.unique(voxel_keys(pts, self.voxel), return_index=True)
             pts, inten = pts[first], inten[first]

@@ -5,9 +5,10 @@ whole mapping pipeline *from the bag* (decoding included) in a fresh subprocess,
 memory (VmHWM of that process) and the speed are those a user sees. Prints ATE (translation
 RMSE after SE(3) Umeyama alignment, as evo's APE -a), drift % (relative-pose translation
 error over 5 m of path), the unaligned end-point error as % of path, scans/s, real-time
-factor and peak memory; then, per sequence, the estimator's per-stage medians (ms per scan,
-p95 of the total), the occupancy grid's share and what is left of the wall time per scan
-(reading, decoding, output files).
+factor and peak memory, with --kiss the ratios to KISS-ICP; then, per sequence, the
+estimator's per-stage medians (ms per scan, p95 of the total), the occupancy grid's time on
+its thread and what is left of the wall time per scan (reading, decoding, output files).
+``LUOJIA_KERNELS=numpy`` in the environment measures the numpy references instead.
 
     .venv/bin/python benchmarks/bench_map.py --duration 30 [--scenes lab corridor]
         [--profiles gentle aggressive] [--set map.voxel=0.3] [--kiss]
@@ -229,10 +230,28 @@ def main(argv: list[str] | None = None) -> int:
                     f"{m['peak_mb']:8.0f}",
                     flush=True,
                 )
+    _print_ratios(rows)
     _print_stages([r for r in rows if r["method"] == "luojia"])
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
     return 0
+
+
+def _print_ratios(rows: list[dict]) -> None:
+    """KISS-ICP ÷ luojia per sequence: ATE and drift (> 1: luojia more accurate), and
+    luojia ÷ KISS-ICP scans/s (> 1: luojia faster) and peak memory."""
+    by = {(r["sequence"], r["method"]): r for r in rows}
+    pairs = [(s, by[(s, "luojia")], by[(s, "kiss-icp")]) for s, m in by if m == "luojia"
+             and (s, "kiss-icp") in by]  # fmt: skip
+    if not pairs:
+        return
+    print(f"\n{'ratios':24s} {'ATE k/l':>8s} {'drift k/l':>9s} {'speed l/k':>9s} {'mem l/k':>8s}")
+    for name, lj, kc in pairs:
+        print(
+            f"{name:24s} {kc['ate_cm'] / lj['ate_cm']:8.1f} "
+            f"{kc['drift_pct'] / lj['drift_pct']:9.1f} "
+            f"{lj['scans_per_s'] / kc['scans_per_s']:9.2f} {lj['peak_mb'] / kc['peak_mb']:8.2f}"
+        )
 
 
 def _print_stages(rows: list[dict]) -> None:

@@ -2,11 +2,12 @@
 
 Every kernel has a numpy reference next to its caller; :func:`kernels` returns the compiled
 module or ``None``, and the callers take the numpy path on ``None``. The tests run both paths
-on the same data, and :func:`numpy_only` lets them (and a user chasing a bug) force numpy.
+on the same data, and :func:`numpy_only` (or ``LUOJIA_KERNELS=numpy``) forces numpy.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import ModuleType
@@ -16,7 +17,9 @@ try:
 except ImportError:  # a source checkout without the build: numpy serves, more slowly
     _compiled = None
 
-_forced_numpy = False
+#: ``LUOJIA_KERNELS=numpy`` in the environment runs the numpy references (to compare, or to
+#: rule the compiled core out when chasing a bug).
+_forced_numpy = os.environ.get("LUOJIA_KERNELS", "").strip().lower() == "numpy"
 
 
 def kernels() -> ModuleType | None:

@@ -34,6 +34,17 @@ def test_numpy_only_switches_and_restores() -> None:
     assert native.name() == "compiled"
 
 
+def test_environment_forces_numpy() -> None:
+    import os
+    import subprocess
+    import sys
+
+    code = "from luojia_map import native; print(native.name())"
+    env = {**os.environ, "LUOJIA_KERNELS": "numpy"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "numpy"
+
+
 def _segments(t_end: float, rate: float, rng: np.random.Generator) -> tuple:
     mot = AnalyticMotion(rest=0.0, pos_amp=(2.0, 1.0, 0.5), ang_amp=(2.5, 0.6, 0.6))
     knots = np.arange(t_end - 0.1, t_end + 1e-9, 1.0 / rate)

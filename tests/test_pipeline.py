@@ -134,7 +134,9 @@ def test_interrupt_keeps_what_is_done(lab_bag: Path, tmp_path: Path, sig: signal
         [str(LUOJIA), "map", str(bag), "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        # The numpy kernels (~45 scans/s here) keep the 300 scans busy for ~7 s; the compiled
+        # ones finish them in ~2 s, too close to the signal below.
+        env={**os.environ, "PYTHONUNBUFFERED": "1", "LUOJIA_KERNELS": "numpy"},
     )
     deadline = time.time() + 60
     while not (out / ".luojia.lock").exists() and time.time() < deadline:

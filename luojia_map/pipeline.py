@@ -332,6 +332,13 @@ def run_mapping(
         report["realtime_factor"] = report["duration_s"] / w if w > 0 else 0.0
         if occupancy is not None:
             report["exploration"] = occupancy.report(report["duration_s"], w)
+            if background is not None:
+                # what the grid really added: the estimator's time blocked on its thread
+                waited = background.waited_s
+                report["exploration"]["occupancy_wait_s"] = waited
+                report["exploration"]["occupancy_added_share"] = (
+                    waited / (w - waited) if w > waited else float("nan")
+                )
         # The first Ctrl-C asked for these files, and a run that got this far is complete:
         # a press while saving is dropped rather than leave a half-written set.
         with signals_deferred(redeliver=False):
@@ -346,9 +353,11 @@ def run_mapping(
 class BackgroundBuilder:
     """Feeds a grid builder from a worker thread, so ray casting overlaps the estimator.
 
-    numpy releases the GIL inside its array loops, so on two cores the occupancy update of
-    scan k runs while scan k+1 is registered. A bounded queue keeps at most ``depth`` scans
-    waiting (memory stays flat); an error in the worker is raised again at :meth:`close`.
+    The compiled ray caster releases the GIL (numpy does inside its array loops), so on two
+    cores the occupancy update of scan k runs while scan k+1 is registered. A bounded queue
+    keeps at most ``depth`` scans waiting (memory stays flat); an error in the worker is
+    raised again at :meth:`close`. ``waited_s`` is the time the estimator's thread spent
+    blocked on the grid (a full queue, the final drain): what the grid added to the run.
     """
 
     def __init__(self, builder: GridBuilder, depth: int = 4) -> None:
@@ -358,6 +367,7 @@ class BackgroundBuilder:
         self.builder = builder
         self._queue: queue.Queue = queue.Queue(maxsize=depth)
         self._error: BaseException | None = None
+        self.waited_s = 0.0
         self._thread = threading.Thread(target=self._work, name="occupancy", daemon=True)
         self._thread.start()
 
@@ -375,13 +385,17 @@ class BackgroundBuilder:
     def insert_scan(self, origin_world: np.ndarray, points_world: np.ndarray) -> None:
         if self._error is not None:
             raise self._error
+        t = time.perf_counter()
         self._queue.put((origin_world, points_world))
+        self.waited_s += time.perf_counter() - t
 
     def close(self) -> None:
         """Wait for the queued scans; re-raise the worker's error, if any."""
         if self._thread.is_alive():
+            t = time.perf_counter()
             self._queue.put(None)
             self._thread.join()
+            self.waited_s += time.perf_counter() - t
         if self._error is not None:
             raise self._error
 

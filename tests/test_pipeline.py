@@ -75,6 +75,10 @@ def test_run_mapping_writes_every_output(lab_bag: Path, tmp_path: Path) -> None:
     assert set(rep["timings_ms"]["update"]) == {"median", "p95"}
     assert rep["duration_s"] == pytest.approx(8.0, abs=0.15)
     assert rep["input"]["container"] and rep["input"]["imu_topic"] == "/livox/imu"
+    assert rep["kernels"] in ("compiled", "numpy")
+    ex = rep["exploration"]  # the grid's thread overlaps: waiting for it is part of its time
+    assert 0 <= ex["occupancy_wait_s"] < rep["wall_s"] and ex["occupancy_added_share"] >= 0
+    assert ex["occupancy_wait_s"] <= ex["occupancy_time_s"] + 0.05
     assert (out / "overview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the effective config reloads to the same configuration
     assert MapConfig.from_toml(out / "config.toml") == MapConfig()

@@ -590,10 +590,10 @@ class TimedOccupancy:
     def insert_scan(self, origin_world: np.ndarray, points_world: np.ndarray) -> None:
         import time
 
-        w, c = time.perf_counter(), time.process_time()
+        w, c = time.perf_counter(), time.thread_time()  # this thread's CPU, not the process's
         self.grid.insert_scan(origin_world, points_world)
         self.seconds += time.perf_counter() - w
-        self.cpu_seconds += time.process_time() - c
+        self.cpu_seconds += time.thread_time() - c
 
     def report(self, flight_time_s: float, processing_time_s: float) -> dict:
         """Exploration figures (see :meth:`OccupancyGrid.exploration_stats`) plus timing.
@@ -602,7 +602,9 @@ class TimedOccupancy:
         ``occupancy_time_s`` is the wall time spent in :meth:`insert_scan`. When the grid runs
         on its own thread (``luojia map``) that time overlaps the estimator, so
         ``occupancy_share_of_mapping`` (it over the rest) is an upper bound on what the grid
-        adds; ``benchmarks/bench_grid.py`` measures the real addition.
+        adds; ``luojia map`` adds ``occupancy_wait_s`` and ``occupancy_added_share``, the
+        time the estimator waited for the grid thread, and ``benchmarks/bench_grid.py``
+        measures the addition against a run without the grid.
         """
         out = self.grid.exploration_stats(flight_time_s, processing_time_s)
         rest = processing_time_s - self.seconds

@@ -11,7 +11,7 @@ its thread and what is left of the wall time per scan (reading, decoding, output
 ``LUOJIA_KERNELS=numpy`` in the environment measures the numpy references instead.
 
     .venv/bin/python benchmarks/bench_map.py --duration 30 [--scenes lab corridor]
-        [--profiles gentle aggressive] [--set map.voxel=0.3] [--kiss]
+        [--profiles gentle aggressive] [--set map.voxel=0.3] [--kiss] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -198,6 +198,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], help="config override key=value")
     ap.add_argument("--kiss", action="store_true", help="also run KISS-ICP (python API)")
     ap.add_argument("--json", type=Path, help="write all results here")
+    ap.add_argument(
+        "--repeats", type=int, default=1,
+        help="runs per method, interleaved: scans/s, RTF and per-scan times are medians",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     overrides = {}
     for kv in args.set:
@@ -217,12 +221,17 @@ def main(argv: list[str] | None = None) -> int:
             methods = [("luojia", lambda b=bag: run_luojia(b, overrides))]
             if args.kiss:
                 methods.append(("kiss-icp", lambda b=bag: run_kiss(b)))
-            for meth, fn in methods:
-                try:
-                    m = fn()
-                except Exception as exc:  # a failing peer must not stop the table
-                    print(f"{name:24s} {meth:8s} failed: {exc}")
+            runs: dict[str, list[dict]] = {meth: [] for meth, _ in methods}
+            for _ in range(max(1, args.repeats)):  # interleaved: drifts hit both alike
+                for meth, fn in methods:
+                    try:
+                        runs[meth].append(fn())
+                    except Exception as exc:  # a failing peer must not stop the table
+                        print(f"{name:24s} {meth:8s} failed: {exc}")
+            for meth, _ in methods:
+                if not runs[meth]:
                     continue
+                m = _median_run(runs[meth])
                 rows.append({"sequence": name, "method": meth, **m})
                 print(
                     f"{name:24s} {meth:8s} {m['ate_cm']:7.2f} {m['drift_pct']:7.3f} "
@@ -235,6 +244,25 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
     return 0
+
+
+def _median_run(runs: list[dict]) -> dict:
+    """One row from repeated runs: the run of median speed, with the median of every timing
+    and the largest peak memory (accuracy is the same in every run: the runs are
+    deterministic)."""
+    order = sorted(runs, key=lambda r: r["scans_per_s"])
+    m = dict(order[len(order) // 2])
+    for key in ("scans_per_s", "rtf", "wall_ms", "occupancy_ms", "total_p95_ms"):
+        if key in m:
+            m[key] = float(np.median([r[key] for r in runs]))
+    if "stages_ms" in m:
+        m["stages_ms"] = {
+            k: float(np.median([r["stages_ms"][k] for r in runs])) for k in m["stages_ms"]
+        }
+    m["peak_mb"] = max(r["peak_mb"] for r in runs)
+    m["repeats"] = len(runs)
+    m["scans_per_s_range"] = [min(r["scans_per_s"] for r in runs), order[-1]["scans_per_s"]]
+    return m
 
 
 def _print_ratios(rows: list[dict]) -> None:

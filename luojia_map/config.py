@@ -210,7 +210,6 @@ class MapConfig:
             "map.window_side": self.map.window_side,
             "estimator.meas_cov": self.estimator.meas_cov,
             "estimator.max_iterations": self.estimator.max_iterations,
-            "estimator.num_neighbors": self.estimator.num_neighbors - 2,
             "imu.init_time": self.imu.init_time,
             "imu.gap": self.imu.gap,
             "preprocess.every_nth": self.preprocess.every_nth,
@@ -220,6 +219,8 @@ class MapConfig:
             "estimator.reset_vel_std": self.estimator.reset_vel_std,
             "estimator.reset_rot_std": self.estimator.reset_rot_std,
         }
+        if not 3 <= self.estimator.num_neighbors <= 32:  # a plane needs 3; the k-NN core ≤ 32
+            raise InputError("config key 'estimator.num_neighbors' must be in 3..32")
         if not self.imu.max_gap >= 0:
             raise InputError("config key 'imu.max_gap' is out of range (0 turns it off)")
         if not 0 < self.occupancy.prob_miss < 0.5 < self.occupancy.prob_hit < 1:

@@ -251,3 +251,11 @@ def test_propagation_matches_numpy(with_gap: bool) -> None:
     assert np.allclose(P1, P0, rtol=1e-9, atol=1e-15)
     for name in ("t", "R", "p", "v", "w", "acc"):
         assert np.allclose(getattr(s1, name), getattr(s0, name), atol=1e-12), name
+
+
+def test_voxel_index_answers_a_non_finite_query_with_no_neighbours() -> None:
+    """A diverged state (NaN pose) must get "no neighbours" back, not hang the ring search."""
+    vmap = VoxelMap(voxel=0.2)
+    vmap.insert(np.random.default_rng(0).uniform(-3, 3, (1000, 3)))
+    _, d2 = vmap.knn(np.array([[np.nan, 0.0, 0.0], [0.0, np.inf, 0.0], [0.0, 0.0, 0.0]]), 5, 5.0)
+    assert np.isinf(d2[:2]).all() and np.isfinite(d2[2]).all()

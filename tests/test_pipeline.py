@@ -123,6 +123,8 @@ def test_config_overrides_and_errors() -> None:
         {"map.voxel": 0.0},
         {"imu.units": "furlongs"},
         {"imu.extrinsic_t": [1, 2]},
+        {"estimator.num_neighbors": 2},
+        {"estimator.num_neighbors": 33},
     ):
         with pytest.raises(InputError):
             MapConfig().with_overrides(bad)

@@ -773,6 +773,8 @@ class VoxelIndex {
     // (M, k, 3) neighbours and (M, k) squared distances, ascending, exact for every row whose
     // k-th neighbour is within max_d2; other rows have a k-th distance beyond max_d2 too (or
     // inf, point 0, where fewer than k were found), so the callers reject the same rows.
+    // max_d2 also bounds the work per query (rings out to √max_d2); with inf, a query far
+    // from the map visits every cell between.
     py::tuple knn(const Arr& queries, int k, double max_d2) const {
         if (k < 1 || k > 32) throw std::invalid_argument("k must be in 1..32");
         const py::ssize_t m = queries.size() / 3;
@@ -871,6 +873,13 @@ class VoxelIndex {
         double bd[32];  // best squared distances (ascending) and their points
         const double* bp[32];
         int found = 0;
+        if (!std::isfinite(q[0] + q[1] + q[2])) {  // a diverged state: no neighbours, no hang
+            for (int j = 0; j < k; ++j) {
+                out_d[j] = std::numeric_limits<double>::infinity();
+                out_p[3 * j] = out_p[3 * j + 1] = out_p[3 * j + 2] = 0.0;
+            }
+            return;
+        }
         int64_t c0[3];
         double margin = std::numeric_limits<double>::infinity();
         for (int a = 0; a < 3; ++a) {

@@ -4,18 +4,20 @@ Why a voxel map and not an incremental k-d tree: in Python the per-node work of 
 (Cai et al., arXiv 2102.10808) cannot be vectorised, while a *sorted-key* voxel table plus
 scipy's C k-d tree can. The map keeps at most one point per thinning voxel, the one nearest
 the voxel centre (FAST-LIO2's ``map_incremental`` rule: a new point enters only where no map
-point already covers its cell better) or, by default, the running mean of its observations. Neighbour queries go to two cKDTrees: a large "main"
-tree rebuilt only when the points added since its build exceed a fraction of it, and a small
+point already covers its cell better) or, by default, the running mean of its observations.
+Neighbour queries go to two cKDTrees: a large "main" tree rebuilt only when the points added since its build exceed a fraction of it, and a small
 "recent" tree over those additions, rebuilt at each insertion; their k-NN are merged. Points
 that leave the cube around the sensor move to an archive (kept for ``map.ply`` but never
 searched), so the searched map and the time per scan stay bounded on long tunnels.
 
-With the compiled core built (``luojia_map._core``), the two trees give way to its
-``VoxelIndex``: the same table's points in a hash of 2×2×2-voxel cells, updated in place at
-each insertion, averaging and crop, and searched exactly (rings of cells until the k-th
-distance is below everything unvisited). It answers what one tree rebuilt on the live table
-would, without rebuilds; measured 1.9× (lab) to 3× (cave) faster k-NN per scan than the
-trees. The ``*_rebuild`` and ``single_tree_max`` settings then do nothing.
+With the compiled core built (``luojia_map._core``), the whole table and its search move
+into its ``VoxelIndex`` (the numpy table and trees stay as the reference): the voxels'
+points, intensities and counts in a hash of 2×2×2-voxel cells, updated in place by the same
+thinning rule at each insertion and crop, and searched exactly (rings of cells until the
+k-th distance is below everything unvisited). It answers what one tree rebuilt on the live
+table would, without rebuilds: measured 1.9× (lab) to 3× (cave) faster k-NN per scan than
+the trees, and the map stage 0.8–1.6 → 0.13–0.31 ms per scan. The ``*_rebuild`` and
+``single_tree_max`` settings then do nothing.
 """
 
 from __future__ import annotations
@@ -94,8 +96,9 @@ class VoxelMap:
     the voxel (count capped at ``mean_cap``, then an exponential average), which averages the
     range noise down over scans, so planes fitted to map points get sharper with time.
     Maps up to ``single_tree_max`` points simply rebuild one tree per insertion (cheaper
-    than querying and merging two). The trees index *keys*; coordinates are looked up in the live table at query time, so a
-    point that moved (replacement or averaging) is never returned stale.
+    than querying and merging two). The trees index *keys*; coordinates are looked up in
+    the live table at query time, so a point that moved (replacement or averaging) is never
+    returned stale.
     """
 
     def __init__(

@@ -3,8 +3,9 @@
 For each scene × profile it writes the simulator's ROS1 bag once (cached), then runs the
 whole mapping pipeline *from the bag* (decoding included) in a fresh subprocess, so the peak
 memory (VmHWM of that process) and the speed are those a user sees. Prints ATE (translation
-RMSE after SE(3) Umeyama alignment, as evo's APE -a), drift % (relative-pose translation
-error over 5 m of path), the unaligned end-point error as % of path, scans/s, real-time
+RMSE after SE(3) Umeyama alignment, as evo's APE -a), RPE (translation % and deg/m over 1 m
+of path, as ``luojia eval`` and evo_rpe), drift % (relative-pose translation error over 5 m
+of path), the unaligned end-point error as % of path, scans/s, real-time
 factor and peak memory, with --kiss the ratios to KISS-ICP; then, per sequence, the
 estimator's per-stage medians (ms per scan, p95 of the total), the occupancy grid's time on
 its thread and what is left of the wall time per scan (reading, decoding, output files).
@@ -133,8 +134,18 @@ def metrics(stamps: np.ndarray, tum_est: np.ndarray, gt_tum: np.ndarray) -> dict
             err = invert_pose(rel_g) @ rel_e
             dist = cum[j] - cum[i]
             drift = float(100 * np.mean(np.linalg.norm(err[:, :3, 3], axis=1) / dist))
+    rpe_pct = rpe_deg = float("nan")
+    if tum_est.shape[1] >= 7:  # RPE over 1 m of path, as luojia eval and evo_rpe compute it
+        from luojia_map.evaluation.metrics import evaluate
+        from luojia_map.types import Trajectory
+
+        ref = Trajectory(gt_tum[:, 0], gt_tum[:, 1:4], gt_tum[:, 4:8])
+        res = evaluate(ref, Trajectory(np.asarray(stamps, float), est, tum_est[:, 3:7]))
+        rpe_pct, rpe_deg = res.rpe.trans_pct, res.rpe.rot_deg_per_m
     return {
         "ate_cm": 100 * ate,
+        "rpe_pct": rpe_pct,
+        "rpe_deg_per_m": rpe_deg,
         "drift_pct": drift,
         "end_pct": 100 * end / path if path > 0 else float("nan"),
         "path_m": path,
@@ -210,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     args.cache.mkdir(parents=True, exist_ok=True)
     rows = []
     head = (
-        f"{'sequence':24s} {'method':8s} {'ATE cm':>7s} {'drift%':>7s} {'end%':>7s} "
+        f"{'sequence':24s} {'method':8s} {'ATE cm':>7s} {'RPE%':>6s} {'RPE°/m':>7s} "
+        f"{'drift%':>7s} {'end%':>7s} "
         f"{'scans/s':>8s} {'RTF':>6s} {'peak MB':>8s}"
     )
     print(head)
@@ -234,7 +246,8 @@ def main(argv: list[str] | None = None) -> int:
                 m = _median_run(runs[meth])
                 rows.append({"sequence": name, "method": meth, **m})
                 print(
-                    f"{name:24s} {meth:8s} {m['ate_cm']:7.2f} {m['drift_pct']:7.3f} "
+                    f"{name:24s} {meth:8s} {m['ate_cm']:7.2f} {m['rpe_pct']:6.2f} "
+                    f"{m['rpe_deg_per_m']:7.3f} {m['drift_pct']:7.3f} "
                     f"{m['end_pct']:7.3f} {m['scans_per_s']:8.1f} {m['rtf']:6.1f} "
                     f"{m['peak_mb']:8.0f}",
                     flush=True,
@@ -273,10 +286,13 @@ def _print_ratios(rows: list[dict]) -> None:
              and (s, "kiss-icp") in by]  # fmt: skip
     if not pairs:
         return
-    print(f"\n{'ratios':24s} {'ATE k/l':>8s} {'drift k/l':>9s} {'speed l/k':>9s} {'mem l/k':>8s}")
+    print(
+        f"\n{'ratios':24s} {'ATE k/l':>8s} {'RPE k/l':>8s} {'drift k/l':>9s} "
+        f"{'speed l/k':>9s} {'mem l/k':>8s}"
+    )
     for name, lj, kc in pairs:
         print(
-            f"{name:24s} {kc['ate_cm'] / lj['ate_cm']:8.1f} "
+            f"{name:24s} {kc['ate_cm'] / lj['ate_cm']:8.1f} {kc['rpe_pct'] / lj['rpe_pct']:8.1f} "
             f"{kc['drift_pct'] / lj['drift_pct']:9.1f} "
             f"{lj['scans_per_s'] / kc['scans_per_s']:9.2f} {lj['peak_mb'] / kc['peak_mb']:8.2f}"
         )

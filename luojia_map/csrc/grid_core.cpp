@@ -139,22 +139,18 @@ class FlatMap {
   int shift_ = 0;
 };
 
-// Flag address of a cell of the scan-local box, in 8×8×8-cell bricks: a ray's consecutive
-// samples then stay within a few cache lines whatever its direction (in a plain x-major
-// layout each step along x or y jumps a whole plane). Measured 2× faster casting on a cave.
-struct BrickIndex {
-  explicit BrickIndex(const int64_t dims[3])
-      : ny((dims[1] + 7) >> 3), nz((dims[2] + 7) >> 3), size(((dims[0] + 7) >> 3) * ny * nz * 512) {}
-  int64_t operator()(int64_t x, int64_t y, int64_t z) const {
-    return (((x >> 3) * ny + (y >> 3)) * nz + (z >> 3)) * 512 + ((x & 7) << 6) + ((y & 7) << 3) + (z & 7);
-  }
-  int64_t ny, nz, size;
+// Flag address of a cell of the scan-local box, x-major as the reference's linear index. (An
+// 8×8×8-brick layout was tried for locality along rays: no faster, measured on lab and cave.)
+struct BoxIndex {
+  explicit BoxIndex(const int64_t dims[3]) : s0(dims[1] * dims[2]), s1(dims[2]) {}
+  int64_t operator()(int64_t x, int64_t y, int64_t z) const { return z + x * s0 + y * s1; }
+  int64_t s0, s1;
 };
 
 // Flags of the scan-local box: a byte array kept per thread from scan to scan and handed
-// back zeroed (only the cells a scan touched are cleared: a fresh zeroed array of a cave
-// scan's ~10 MB box cost more in page faults than the ray casting), or a hash for boxes
-// the numpy reference would not bitmap either.
+// back zeroed (only the cells a scan touched are cleared; a fresh zeroed array per scan
+// cost ~1.3 ms of page faults on a cave scan's ~10 MB box), or a hash for boxes the numpy
+// reference would not bitmap either.
 class DenseFlags {
  public:
   explicit DenseFlags(int64_t n) : p_(scratch()) {
@@ -320,7 +316,7 @@ std::vector<Segment> segments(const std::vector<float>& unit, const std::vector<
 template <class Flags>
 void mark_cells(const CastInput& in, const double low[3], const int64_t dims[3], Flags& flags,
                 std::vector<Coord>& free, std::vector<Coord>& hits) {
-  const BrickIndex at(dims);
+  const BoxIndex at(dims);
   // Returns, in float64 as the reference's keys: never free; non-truncated ones are hits.
   for (int64_t i = 0; i < in.n; ++i) {
     int64_t c[3];
@@ -392,7 +388,7 @@ void mark_cells(const CastInput& in, const double low[3], const int64_t dims[3],
 template <class Flags>
 void clear_cells(const CastInput& in, const double low[3], const int64_t dims[3], Flags& flags,
                  const std::vector<Coord>& free) {
-  const BrickIndex at(dims);
+  const BoxIndex at(dims);
   for (int64_t i = 0; i < in.n; ++i) {
     int64_t c[3];
     for (int a = 0; a < 3; ++a)
@@ -479,7 +475,7 @@ void cast_impl(const CastInput& in, ScanCells& out) {
   const int64_t n_box = dims[0] * dims[1] * dims[2];
   std::vector<Coord> free, hits;
   if (n_box <= kDenseBoxCells) {
-    DenseFlags flags(BrickIndex(dims).size);
+    DenseFlags flags(n_box);
     mark_cells(in, low, dims, flags, free, hits);
     clear_cells(in, low, dims, flags, free);
   } else {

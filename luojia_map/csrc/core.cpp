@@ -3,7 +3,7 @@
 // Each function has a numpy reference in the library (named below) that the tests compare it
 // with and that runs when this module is not built. The math is the same; only loops differ.
 //
-//   deskew            luojia_map.lio.scan.undistort (+ the LiDAR→IMU extrinsic)
+//   deskew            luojia_map.lio.scan.undistort
 //   voxel_centroids   luojia_map.mapping.voxel_map.voxel_downsample
 //   fit_planes        luojia_map.lio.matching.PointToPlane.search (plane part)
 //   accumulate        luojia_map.lio.matching.PointToPlane.__call__ (the 6×6 sums)
@@ -74,17 +74,15 @@ inline Vec3 rotate_by_rotvec(const Vec3& phi, const Vec3& q) {
 // Backward propagation (FAST-LIO2, Xu et al. T-RO 2022 §IV-B.2). A point measured at t in
 // IMU interval j (t_j ≤ t < t_{j+1}; before t_1 → 0, after the last start → the last) sees
 // R(t) = R_j Exp(ω_j τ), p(t) = p_j + v_j τ + ½ a_j τ², τ = t − t_j, and becomes
-// R_endᵀ (R(t) q + p(t) − p_end), q = R_LI x + t_LI its position in the IMU frame.
-py::array_t<double> deskew(const Arr& points, const Arr& times, const Arr& R_LI, const Arr& t_LI,
-                           const Arr& seg_t, const Arr& seg_R, const Arr& seg_p,
-                           const Arr& seg_v, const Arr& seg_w, const Arr& seg_acc,
-                           const Arr& R_end, const Arr& p_end) {
+// R_endᵀ (R(t) q + p(t) − p_end), q its position in the IMU frame.
+py::array_t<double> deskew(const Arr& points, const Arr& times, const Arr& seg_t,
+                           const Arr& seg_R, const Arr& seg_p, const Arr& seg_v,
+                           const Arr& seg_w, const Arr& seg_acc, const Arr& R_end,
+                           const Arr& p_end) {
     const py::ssize_t n = times.size();
     const py::ssize_t m = seg_t.size();
     const double* P = data_of(points, n, 3, "points");
     const double* T = times.data();
-    const double* rli = data_of(R_LI, 3, 3, "R_LI");
-    const double* tli = data_of(t_LI, 1, 3, "t_LI");
     const double* st = seg_t.data();
     const double* sR = data_of(seg_R, m, 9, "seg_R");
     const double* sp = data_of(seg_p, m, 3, "seg_p");
@@ -123,8 +121,7 @@ py::array_t<double> deskew(const Arr& points, const Arr& times, const Arr& R_LI,
             // j = how many interval starts after the first are ≤ t
             const py::ssize_t j = std::upper_bound(st + 1, st + m, t) - (st + 1);
             const double tau = t - st[j];
-            Vec3 q = matvec(rli, {P[3 * i], P[3 * i + 1], P[3 * i + 2]});
-            q = {q.x + tli[0], q.y + tli[1], q.z + tli[2]};
+            const Vec3 q = {P[3 * i], P[3 * i + 1], P[3 * i + 2]};
             const Vec3 phi = {sw[3 * j] * tau, sw[3 * j + 1] * tau, sw[3 * j + 2] * tau};
             const Vec3 y = matvec(&A[9 * j], rotate_by_rotvec(phi, q));
             const double h = 0.5 * tau * tau;

@@ -45,10 +45,6 @@ def preprocess(
     return pts[idx], scan.t0 + offsets[idx], np.asarray(scan.intensity, np.float32)[idx]
 
 
-_EYE = np.eye(3)
-_ZERO = np.zeros(3)
-
-
 def undistort(
     points_imu: np.ndarray,
     times: np.ndarray,
@@ -74,9 +70,7 @@ def undistort(
     times = np.asarray(times, dtype=float)
     core = native.kernels()
     if core is not None:
-        return core.deskew(
-            q, times, _EYE, _ZERO, seg.t, seg.R, seg.p, seg.v, seg.w, seg.acc, R_end, p_end
-        )
+        return core.deskew(q, times, seg.t, seg.R, seg.p, seg.v, seg.w, seg.acc, R_end, p_end)
     order = None
     if n > 1 and not np.all(times[1:] >= times[:-1]):
         order = np.argsort(times, kind="stable")

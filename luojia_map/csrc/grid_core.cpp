@@ -226,7 +226,7 @@ inline int64_t direction_bin(const float* u, int64_t n, float half_n) {
 struct CastInput {
   const double* ends;   // (N, 3) world returns, max_range-truncated
   const uint8_t* far;   // (N,) truncated returns (numpy bool: 0 / 1)
-  const float* length;  // (N,) float32 |float32(ends / res - origin / res)| (occupancy._sum_sq)
+  const float* length;  // (N,) float32 |float32(ends / res - origin / res)| (geometry.sum_sq_rows)
   int64_t n;
   double origin[3];
   double inv;
@@ -490,7 +490,7 @@ void cast_impl(const CastInput& in, ScanCells& out) {
 template <class T>
 using carray = py::array_t<T, py::array::c_style | py::array::forcecast>;
 
-// a0² + a1² + a2² summed as occupancy._sum_sq does: (a0² + a1²) + a2².
+// a0² + a1² + a2² summed as geometry.sum_sq_rows does: (a0² + a1²) + a2².
 template <class T>
 inline T dot3(const T* a) {
   return (a[0] * a[0] + a[1] * a[1]) + a[2] * a[2];

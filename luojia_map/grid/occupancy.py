@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from luojia_map import native
+from luojia_map.geometry import sum_sq_rows
 from luojia_map.grid.dense import FREE, OCCUPIED, UNKNOWN, DenseGrid
 
 try:  # the compiled core; without it the numpy reference runs
@@ -84,15 +85,6 @@ def unpack_keys(packed: np.ndarray) -> np.ndarray:
     """Inverse of :func:`pack_keys`."""
     p = np.asarray(packed, np.int64)
     return np.stack([(p >> 32) & 0xFFFF, (p >> 16) & 0xFFFF, p & 0xFFFF], axis=-1)
-
-
-def _sum_sq(a: np.ndarray) -> np.ndarray:
-    """Row sums of squares of (N, 3) in the fixed order (x² + y²) + z², in a's precision.
-
-    Not einsum: its summation order depends on numpy's SIMD build, and the compiled core
-    must repeat the reference's arithmetic exactly to give the same cells.
-    """
-    return (a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]) + a[:, 2] * a[:, 2]
 
 
 def _direction_bins(unit: np.ndarray, alpha: float) -> np.ndarray:
@@ -285,7 +277,7 @@ class OccupancyGrid:
         ends, far = pts, np.zeros(len(pts), bool)
         if self.max_range is not None:
             d = pts - o
-            rng = np.sqrt(_sum_sq(d))
+            rng = np.sqrt(sum_sq_rows(d))
             far = rng > self.max_range
             if far.any():
                 ends = pts.copy()
@@ -361,7 +353,7 @@ class OccupancyGrid:
             far_li = linear(q_e[far] - low)
             excl_li = far_li if hit_li is None else np.concatenate([hit_li, far_li])
         de = (q_e[rays] - q_o).astype(np.float32)
-        length = np.sqrt(_sum_sq(de))
+        length = np.sqrt(sum_sq_rows(de))
         unit = de / np.maximum(length, np.float32(1e-6))[:, None]
         seg_ray, seg_t0, seg_t1 = self._segments(unit, length)
         step = np.float32(self.ray_step * self._inv)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from luojia_map import native
-from luojia_map.geometry import skew
+from luojia_map.geometry import skew, sum_sq_rows
 from luojia_map.lio.ieskf import Segments
 from luojia_map.lio.state import rotate_by_rotvec
 from luojia_map.types import LidarScan
@@ -32,7 +32,7 @@ def preprocess(
             drop_noise_tags, every_nth,
         )  # fmt: skip
     pts = np.asarray(scan.points, dtype=np.float64)
-    r2 = (pts[:, 0] * pts[:, 0] + pts[:, 1] * pts[:, 1]) + pts[:, 2] * pts[:, 2]
+    r2 = sum_sq_rows(pts)
     ok = np.isfinite(r2) & (r2 >= blind * blind) & (r2 <= max_range * max_range) & (r2 > 0)
     if drop_noise_tags:
         t = np.asarray(scan.tag) & 0x30

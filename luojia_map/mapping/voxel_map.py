@@ -26,6 +26,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from luojia_map import native
+from luojia_map.geometry import sum_sq_rows
 
 _OFFSET = 1 << 20  # voxel index offset so that packed keys are non-negative
 _BITS = 21
@@ -39,10 +40,8 @@ def voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
 
 
 def _centre_dist2(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Squared distance of points to their voxel centres, summed (x² + y²) + z² as the
-    compiled table does (einsum's order depends on numpy's build)."""
-    e = points - (np.floor(points / voxel) + 0.5) * voxel
-    return (e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1]) + e[:, 2] * e[:, 2]
+    """Squared distance of points to their voxel centres (summed as the compiled table)."""
+    return sum_sq_rows(points - (np.floor(points / voxel) + 0.5) * voxel)
 
 
 def voxel_downsample(

@@ -41,3 +41,17 @@ def numpy_only() -> Iterator[None]:
         yield
     finally:
         _forced_numpy = before
+
+
+@contextmanager
+def using(kernels: str) -> Iterator[None]:
+    """Run the block with the given kernels, "compiled" or "numpy" (tests run both)."""
+    if kernels not in ("compiled", "numpy"):
+        raise ValueError(f"kernels must be 'compiled' or 'numpy', not {kernels!r}")
+    if kernels == "compiled" and _compiled is None:
+        raise ImportError("the compiled core (luojia_map._core) is not built: make setup")
+    if kernels == "numpy":
+        with numpy_only():
+            yield
+    else:
+        yield

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -93,9 +92,6 @@ def test_custom_msg_matches_rosbags_serializers(kernels: str) -> None:
     valid[4] = False
     assert (~valid).sum() >= 4
 
-    def force() -> contextlib.AbstractContextManager:
-        return native.numpy_only() if kernels == "numpy" else contextlib.nullcontext()
-
     cases = ((ros1_store(), True, True), (ros2_store(), False, True), (ros2_store(), False, False))
     for store, ros1, little in cases:
         T = store.types
@@ -134,7 +130,7 @@ def test_custom_msg_matches_rosbags_serializers(kernels: str) -> None:
             assert encode_custom_ros1(scan) == theirs
         else:
             theirs = bytes(store.serialize_cdr(msg, pkg + "CustomMsg", little_endian=little))
-        with force():
+        with native.using(kernels):
             got = decode_custom(theirs, cdr=not ros1)
         np.testing.assert_array_equal(got.points, scan.points[valid])
         np.testing.assert_array_equal(got.tag, scan.tag[valid])

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 import open3d as o3d
 import pytest
@@ -53,7 +51,7 @@ def test_knn_equals_brute_force(kernels: str) -> None:
         pytest.skip("the compiled core is not built")
     rng = np.random.default_rng(1)
     # every point in its own voxel: the searched set is exactly the map
-    with native.numpy_only() if kernels == "numpy" else contextlib.nullcontext():
+    with native.using(kernels):
         vm = VoxelMap(voxel=0.1, min_rebuild=1000, single_tree_max=0)
     grid = np.stack(np.meshgrid(*[np.arange(20)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5
     grid = grid * 0.1 + rng.uniform(-0.03, 0.03, grid.shape)

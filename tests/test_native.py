@@ -45,12 +45,18 @@ def test_environment_forces_numpy() -> None:
     assert out.stdout.strip() == "numpy"
 
 
-def _segments(t_end: float, rate: float, rng: np.random.Generator) -> tuple:
+def _aggressive_imu(t0: float, t1: float, rate: float) -> tuple:
+    """Knots, exact IMU readings at them and the true state at t0 of a fast motion."""
     mot = AnalyticMotion(rest=0.0, pos_amp=(2.0, 1.0, 0.5), ang_amp=(2.5, 0.6, 0.6))
-    knots = np.arange(t_end - 0.1, t_end + 1e-9, 1.0 / rate)
+    knots = np.arange(t0, t1 + 1e-9, 1.0 / rate)
     gyro, accel = mot.imu(knots)
     R0, p0 = mot.pose(knots[:1])
-    x = NavState(R=R0[0], p=p0[0], v=mot.velocity(knots[:1])[0])
+    return knots, gyro, accel, NavState(R=R0[0], p=p0[0], v=mot.velocity(knots[:1])[0])
+
+
+def _segments(t_end: float, rate: float) -> tuple:
+    """The end state and deskew segments of the last 0.1 s before t_end."""
+    knots, gyro, accel, x = _aggressive_imu(t_end - 0.1, t_end, rate)
     xe, _, seg = propagate(x, np.eye(DIM), knots, gyro, accel, ImuNoise())
     return xe, seg
 
@@ -58,7 +64,7 @@ def _segments(t_end: float, rate: float, rng: np.random.Generator) -> tuple:
 @pytest.mark.parametrize("rate", [200.0, 12.0])  # 12 Hz: long intervals, exact Rodrigues
 def test_deskew_matches_numpy(rate: float) -> None:
     rng = np.random.default_rng(3)
-    xe, seg = _segments(1.3, rate, rng)
+    xe, seg = _segments(1.3, rate)
     n = 20000
     pts = rng.normal(size=(n, 3)) * 6.0
     times = rng.uniform(1.19, 1.31, n)  # unsorted, and some outside the knots on both sides
@@ -233,11 +239,8 @@ def test_preprocess_matches_numpy() -> None:
 @pytest.mark.parametrize("with_gap", [False, True])
 def test_propagation_matches_numpy(with_gap: bool) -> None:
     """State, covariance and the deskew segments of 0.5 s of aggressive motion."""
-    mot = AnalyticMotion(rest=0.0, pos_amp=(2.0, 1.0, 0.5), ang_amp=(2.5, 0.6, 0.6))
-    knots = np.arange(1.0, 1.5 + 1e-9, 0.005)
-    gyro, accel = mot.imu(knots)
-    R0, p0 = mot.pose(knots[:1])
-    x = NavState(R=R0[0], p=p0[0], v=mot.velocity(knots[:1])[0], bg=np.full(3, 0.01))
+    knots, gyro, accel, x = _aggressive_imu(1.0, 1.5, 200.0)
+    x.bg = np.full(3, 0.01)
     x.ba = np.array([0.05, -0.02, 0.03])
     rng = np.random.default_rng(9)
     A = rng.normal(size=(DIM, DIM))

@@ -102,50 +102,41 @@ def _poses(xyz: np.ndarray, quat: np.ndarray) -> np.ndarray:
 
 
 def metrics(stamps: np.ndarray, tum_est: np.ndarray, gt_tum: np.ndarray) -> dict:
-    """ATE (SE(3)-aligned RMSE), drift % (RPE over 5 m segments), end error % (unaligned).
+    """ATE and RPE (1 m) as ``luojia eval`` and evo compute them, drift % (5 m segments),
+    end error % (unaligned). ``tum_est`` rows are x y z qx qy qz qw at ``stamps``.
 
     The drift is the translation error of relative poses (Gᵢ⁻¹Gⱼ)⁻¹(Eᵢ⁻¹Eⱼ) over pairs 5 m
-    of travelled path apart, divided by that distance (KITTI-style, shorter segments because
-    the flights are 30-60 m): it does not depend on the world frame, so a tilt of the rest
-    initialisation (an accelerometer bias looks like gravity at rest) does not count.
+    of travelled path apart from every pose (overlapping, unlike evo's consecutive pairs),
+    divided by that distance (KITTI-style, shorter segments because the flights are 30-60 m):
+    it does not depend on the world frame, so a tilt of the rest initialisation (an
+    accelerometer bias looks like gravity at rest) does not count.
     """
-    from luojia_map.geometry import invert_pose, umeyama
+    from luojia_map.evaluation.metrics import evaluate
+    from luojia_map.geometry import invert_pose
+    from luojia_map.types import Trajectory
 
+    est = tum_est[:, :3]
+    ref = Trajectory(gt_tum[:, 0], gt_tum[:, 1:4], gt_tum[:, 4:8])
+    res = evaluate(ref, Trajectory(np.asarray(stamps, float), est, tum_est[:, 3:7]))
     idx = np.clip(np.searchsorted(gt_tum[:, 0], stamps - 1e-7), 0, len(gt_tum) - 1)
     gt = gt_tum[idx, 1:4]
-    est = tum_est[:, :3]
-    R, t, _ = umeyama(est, gt)
-    ate = float(np.sqrt(np.mean(np.sum((est @ R.T + t - gt) ** 2, axis=1))))
     seg = np.linalg.norm(np.diff(gt, axis=0), axis=1)
     path = float(seg.sum())
     end = float(np.linalg.norm(est[-1] - gt[-1]))
+    G = _poses(gt, gt_tum[idx, 4:8])
+    E = _poses(est, tum_est[:, 3:7])
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    j = np.searchsorted(cum, cum + min(5.0, path / 4))
+    ok = j < len(cum)
+    i, j = np.flatnonzero(ok), j[ok]
     drift = float("nan")
-    if tum_est.shape[1] >= 7:
-        G = _poses(gt, gt_tum[idx, 4:8])
-        E = _poses(est, tum_est[:, 3:7])
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        L = min(5.0, path / 4)
-        j = np.searchsorted(cum, cum + L)
-        ok = j < len(cum)
-        i, j = np.flatnonzero(ok), j[ok]
-        if len(i):
-            rel_g = invert_pose(G[i]) @ G[j]
-            rel_e = invert_pose(E[i]) @ E[j]
-            err = invert_pose(rel_g) @ rel_e
-            dist = cum[j] - cum[i]
-            drift = float(100 * np.mean(np.linalg.norm(err[:, :3, 3], axis=1) / dist))
-    rpe_pct = rpe_deg = float("nan")
-    if tum_est.shape[1] >= 7:  # RPE over 1 m of path, as luojia eval and evo_rpe compute it
-        from luojia_map.evaluation.metrics import evaluate
-        from luojia_map.types import Trajectory
-
-        ref = Trajectory(gt_tum[:, 0], gt_tum[:, 1:4], gt_tum[:, 4:8])
-        res = evaluate(ref, Trajectory(np.asarray(stamps, float), est, tum_est[:, 3:7]))
-        rpe_pct, rpe_deg = res.rpe.trans_pct, res.rpe.rot_deg_per_m
+    if len(i):
+        err = invert_pose(invert_pose(G[i]) @ G[j]) @ (invert_pose(E[i]) @ E[j])
+        drift = float(100 * np.mean(np.linalg.norm(err[:, :3, 3], axis=1) / (cum[j] - cum[i])))
     return {
-        "ate_cm": 100 * ate,
-        "rpe_pct": rpe_pct,
-        "rpe_deg_per_m": rpe_deg,
+        "ate_cm": 100 * res.ate.rmse,
+        "rpe_pct": res.rpe.trans_pct,
+        "rpe_deg_per_m": res.rpe.rot_deg_per_m,
         "drift_pct": drift,
         "end_pct": 100 * end / path if path > 0 else float("nan"),
         "path_m": path,

@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 
 .PHONY: setup demo test test-all lint bench clean
 
-$(BIN)/luojia: pyproject.toml setup.py $(wildcard luojia_map/csrc/*.cpp)
+$(BIN)/luojia: pyproject.toml setup.py $(wildcard luojia_map/csrc/*.cpp luojia_map/csrc/*.hpp)
 	@# open3d's wheel links libusb and libgomp at import time; install them when missing.
 	@if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0 || ! ldconfig -p 2>/dev/null | grep -q libgomp.so.1; then \
 		if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq libusb-1.0-0 libgomp1 >/dev/null; \

@@ -17,6 +17,8 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include "flat_map.hpp"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -27,6 +29,7 @@
 #include <vector>
 
 namespace py = pybind11;
+using luojia::FlatMap;
 
 namespace {
 
@@ -300,12 +303,9 @@ inline int64_t axis_key(double v, double voxel) {
     return k < 0.0 ? 0 : (k > double(kMax) ? kMax : int64_t(k));
 }
 
-inline uint64_t mix(uint64_t k) {  // splitmix64 finaliser: spreads packed keys over the table
-    k ^= k >> 30;
-    k *= 0xbf58476d1ce4e5b9ULL;
-    k ^= k >> 27;
-    k *= 0x94d049bb133111ebULL;
-    return k ^ (k >> 31);
+inline int64_t pack_voxel(const double* q, double voxel) {  // voxel_map.voxel_keys of a point
+    return (axis_key(q[0], voxel) << (2 * kBits)) | (axis_key(q[1], voxel) << kBits) |
+           axis_key(q[2], voxel);
 }
 
 // Centroid of the points (and mean value) of every occupied voxel, voxels in ascending key
@@ -320,21 +320,16 @@ py::tuple voxel_centroids(const Arr& points, double voxel, const Arr& values, bo
     std::vector<py::ssize_t> order;
     {
         py::gil_scoped_release nogil;
-        size_t cap = 16;
-        while (cap < size_t(2 * n)) cap <<= 1;
-        std::vector<int64_t> table(cap, -1);  // slot index per hash bucket
+        FlatMap<int64_t> slot_of{static_cast<size_t>(n)};  // voxel key → its row in keys/sums/counts
         keys.reserve(n);
         sums.reserve(4 * n);
         counts.reserve(n);
         for (py::ssize_t i = 0; i < n; ++i) {
             const double* p = P + 3 * i;
-            const int64_t key = (axis_key(p[0], voxel) << (2 * kBits)) |
-                                (axis_key(p[1], voxel) << kBits) | axis_key(p[2], voxel);
-            size_t h = mix(uint64_t(key)) & (cap - 1);
-            while (table[h] >= 0 && keys[table[h]] != key) h = (h + 1) & (cap - 1);
-            int64_t s = table[h];
-            if (s < 0) {
-                s = table[h] = int64_t(keys.size());
+            const int64_t key = pack_voxel(p, voxel);
+            bool added;
+            const int64_t s = slot_of.find_or_insert(key, int64_t(keys.size()), added);
+            if (added) {
                 keys.push_back(key);
                 counts.push_back(0);
                 sums.insert(sums.end(), {0.0, 0.0, 0.0, 0.0});
@@ -633,7 +628,7 @@ py::tuple custom_points(const py::buffer& buf, py::ssize_t offset, py::ssize_t n
 // everything not yet visited).
 class VoxelIndex {
    public:
-    explicit VoxelIndex(double voxel) : voxel_(voxel), side_(2.0 * voxel) { rehash(1024); }
+    explicit VoxelIndex(double voxel) : voxel_(voxel), side_(2.0 * voxel), table_(1024) {}
 
     // Insert world points under the thinning rule (voxel_map.VoxelMap.insert): among new
     // points sharing a voxel the one nearest its centre (the first on ties); into an empty
@@ -649,32 +644,23 @@ class VoxelIndex {
         const float* I = intensity.data();
         int64_t added = 0;
         py::gil_scoped_release nogil;
-        // best point per voxel of this batch: key → (index, distance²) in a scratch hash
-        size_t cap = 16;
-        while (cap < size_t(2 * n)) cap <<= 1;
-        std::vector<int64_t> hk(cap, -1);
-        std::vector<py::ssize_t> hi(cap);
-        std::vector<double> hd(cap);
-        std::vector<size_t> used;
-        used.reserve(n);
+        // the best point per voxel of this batch: its index and distance² to the centre
+        struct Best {
+            py::ssize_t i;
+            double d;
+        };
+        FlatMap<Best> best{static_cast<size_t>(n)};
         for (py::ssize_t i = 0; i < n; ++i) {
-            const double* q = P + 3 * i;
-            const int64_t key = pack(q);
-            const double d = centre_dist2(q);
-            size_t h = mix(uint64_t(key)) & (cap - 1);
-            while (hk[h] >= 0 && hk[h] != key) h = (h + 1) & (cap - 1);
-            if (hk[h] < 0) {
-                hk[h] = key, hi[h] = i, hd[h] = d;
-                used.push_back(h);
-            } else if (d < hd[h]) {
-                hi[h] = i, hd[h] = d;
-            }
+            const double d = centre_dist2(P + 3 * i);
+            bool first;
+            Best& b = best.find_or_insert(pack_voxel(P + 3 * i, voxel_), {i, d}, first);
+            if (!first && d < b.d) b = {i, d};
         }
-        for (size_t h : used) {
-            const py::ssize_t i = hi[h];
+        best.for_each([&](int64_t key, const Best& b) {
+            const py::ssize_t i = b.i;
             int64_t ck;
             int slot;
-            split(hk[h], ck, slot);
+            split(key, ck, slot);
             int32_t c = find(ck);
             if (c < 0) c = add_cell(ck);
             Cell& cell = cells_[c];
@@ -690,11 +676,11 @@ class VoxelIndex {
                 const double w = 1.0 / (double(std::min(cell.count[slot], mean_cap - 1)) + 1.0);
                 for (int a = 0; a < 3; ++a) mp[a] += w * (P[3 * i + a] - mp[a]);
                 cell.count[slot] = std::min(cell.count[slot] + 1, mean_cap);
-            } else if (hd[h] < centre_dist2(mp)) {
+            } else if (b.d < centre_dist2(mp)) {
                 std::copy(P + 3 * i, P + 3 * i + 3, mp);
                 cell.inten[slot] = I[i];
             }
-        }
+        });
         return added;
     }
 
@@ -798,11 +784,6 @@ class VoxelIndex {
         int32_t count[8];
     };
 
-    int64_t pack(const double* q) const {  // voxel_map.voxel_keys
-        return (axis_key(q[0], voxel_) << (2 * kBits)) | (axis_key(q[1], voxel_) << kBits) |
-               axis_key(q[2], voxel_);
-    }
-
     double centre_dist2(const double* q) const {  // |q − voxel centre|², (x² + y²) + z²
         double e[3];
         for (int a = 0; a < 3; ++a) e[a] = q[a] - (std::floor(q[a] / voxel_) + 0.5) * voxel_;
@@ -816,35 +797,22 @@ class VoxelIndex {
     }
 
     int32_t find(int64_t ck) const {  // the table holds the keys: no cell is touched
-        size_t h = mix(uint64_t(ck)) & (table_.size() - 1);
-        while (true) {
-            const Slot& e = table_[h];
-            if (e.cell < 0) return -1;
-            if (e.key == ck) return e.cell;
-            h = (h + 1) & (table_.size() - 1);
-        }
+        const int32_t* c = table_.find(ck);
+        return c ? *c : -1;
     }
 
     int32_t add_cell(int64_t ck) {
-        if (2 * (cells_.size() + 1) > table_.size()) rehash(2 * table_.size());
         const int32_t c = int32_t(cells_.size());
         cells_.push_back(Cell{ck, 0u, {}, {}, {}});
-        ++dead_;  // empty until set() fills a slot
-        insert_slot(ck, c);
-        const int64_t a[3] = {(ck >> (2 * kBits)) & kMax, (ck >> kBits) & kMax, ck & kMax};
-        for (int d = 0; d < 3; ++d) lo_[d] = std::min(lo_[d], a[d]), hi_[d] = std::max(hi_[d], a[d]);
+        ++dead_;  // empty until insert() fills a slot
+        table_[ck] = c;
+        extend_bounds(ck);
         return c;
     }
 
-    void insert_slot(int64_t ck, int32_t c) {
-        size_t h = mix(uint64_t(ck)) & (table_.size() - 1);
-        while (table_[h].cell >= 0) h = (h + 1) & (table_.size() - 1);
-        table_[h] = Slot{ck, c};
-    }
-
-    void rehash(size_t cap) {
-        table_.assign(cap, Slot{0, -1});
-        for (size_t c = 0; c < cells_.size(); ++c) insert_slot(cells_[c].key, int32_t(c));
+    void extend_bounds(int64_t ck) {  // the box of cell indices the ring search may stop at
+        const int64_t a[3] = {(ck >> (2 * kBits)) & kMax, (ck >> kBits) & kMax, ck & kMax};
+        for (int d = 0; d < 3; ++d) lo_[d] = std::min(lo_[d], a[d]), hi_[d] = std::max(hi_[d], a[d]);
     }
 
     int64_t live_cells() const { return int64_t(cells_.size()) - dead_; }
@@ -856,13 +824,11 @@ class VoxelIndex {
             if (c.mask) keep.push_back(c);
         cells_.swap(keep);
         dead_ = 0;
-        size_t cap = 1024;
-        while (cap < 2 * cells_.size()) cap <<= 1;
-        rehash(cap);
+        table_.clear(std::max<size_t>(cells_.size(), 512));
         for (int d = 0; d < 3; ++d) lo_[d] = kMax, hi_[d] = 0;
-        for (const Cell& c : cells_) {
-            const int64_t a[3] = {(c.key >> (2 * kBits)) & kMax, (c.key >> kBits) & kMax, c.key & kMax};
-            for (int d = 0; d < 3; ++d) lo_[d] = std::min(lo_[d], a[d]), hi_[d] = std::max(hi_[d], a[d]);
+        for (size_t c = 0; c < cells_.size(); ++c) {
+            table_[cells_[c].key] = int32_t(c);
+            extend_bounds(cells_[c].key);
         }
     }
 
@@ -949,11 +915,7 @@ class VoxelIndex {
 
     double voxel_, side_;
     std::vector<Cell> cells_;
-    struct Slot {
-        int64_t key;
-        int32_t cell;
-    };
-    std::vector<Slot> table_;
+    FlatMap<int32_t> table_;  // cell key → index into cells_
     py::ssize_t size_ = 0;
     int64_t dead_ = 0;
     int64_t lo_[3] = {kMax, kMax, kMax}, hi_[3] = {0, 0, 0};

@@ -23,6 +23,8 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include "flat_map.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -56,88 +58,7 @@ inline int64_t pack3(int64_t x, int64_t y, int64_t z) {
 
 inline int64_t floor_shift(int64_t v) { return v >= 0 ? v >> kBlockBits : -((-v + kBlockMask) >> kBlockBits); }
 
-// Open-addressing hash map from int64 keys, linear probing: dedup sets whose keys are too
-// spread for an array (ray cells, direction bins, cells of a huge box).
-template <class V>
-class FlatMap {
- public:
-  explicit FlatMap(size_t expected) {
-    size_t cap = 16;
-    while (cap < 2 * expected) cap <<= 1;
-    reset(cap);
-  }
-
-  // The value of `key`, inserting `init` when absent (`inserted` says which). The reference
-  // stays valid until the next insertion.
-  V& find_or_insert(int64_t key, V init, bool& inserted) {
-    if (2 * (size_ + 1) > keys_.size()) grow();
-    size_t i = slot_of(key);
-    while (keys_[i] != kEmpty) {
-      if (keys_[i] == key) {
-        inserted = false;
-        return vals_[i];
-      }
-      i = (i + 1) & mask_;
-    }
-    keys_[i] = key;
-    vals_[i] = init;
-    ++size_;
-    inserted = true;
-    return vals_[i];
-  }
-
-  V& operator[](int64_t key) {
-    bool inserted;
-    return find_or_insert(key, V{}, inserted);
-  }
-
-  size_t size() const { return size_; }
-
-  template <class F>
-  void for_each(F f) const {
-    for (size_t i = 0; i < keys_.size(); ++i)
-      if (keys_[i] != kEmpty) f(keys_[i], vals_[i]);
-  }
-
- private:
-  static constexpr int64_t kEmpty = std::numeric_limits<int64_t>::min();
-
-  size_t slot_of(int64_t key) const {
-    return static_cast<size_t>((static_cast<uint64_t>(key) * 0x9E3779B97F4A7C15ull) >> shift_) &
-           mask_;
-  }
-
-  void reset(size_t cap) {
-    keys_.assign(cap, kEmpty);
-    vals_.assign(cap, V{});
-    mask_ = cap - 1;
-    int bits = 0;
-    while ((size_t(1) << bits) < cap) ++bits;
-    shift_ = 64 - bits;
-    size_ = 0;
-  }
-
-  void grow() {
-    std::vector<int64_t> keys;
-    std::vector<V> vals;
-    keys.swap(keys_);
-    vals.swap(vals_);
-    reset(2 * keys.size());
-    for (size_t i = 0; i < keys.size(); ++i) {
-      if (keys[i] == kEmpty) continue;
-      size_t j = slot_of(keys[i]);
-      while (keys_[j] != kEmpty) j = (j + 1) & mask_;
-      keys_[j] = keys[i];
-      vals_[j] = vals[i];
-      ++size_;
-    }
-  }
-
-  std::vector<int64_t> keys_;
-  std::vector<V> vals_;
-  size_t mask_ = 0, size_ = 0;
-  int shift_ = 0;
-};
+using luojia::FlatMap;
 
 // Flag address of a cell of the scan-local box, x-major as the reference's linear index. (An
 // 8×8×8-brick layout was tried for locality along rays: no faster, measured on lab and cave.)

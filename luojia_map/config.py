@@ -18,7 +18,7 @@ from typing import Any
 
 import tomli_w
 
-from luojia_map.errors import InputError
+from luojia_map.errors import ConfigError, InputError
 from luojia_map.sensors import MID360_R_LI, MID360_T_LI
 
 if sys.version_info >= (3, 11):
@@ -167,7 +167,7 @@ class MapConfig:
 
     @classmethod
     def from_toml(cls, path: str | os.PathLike[str]) -> MapConfig:
-        """Load a (partial) TOML file over the defaults; unknown keys are an InputError."""
+        """Load a (partial) TOML file over the defaults; unknown keys are a ConfigError."""
         path = Path(path)
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -185,24 +185,24 @@ class MapConfig:
         for key, value in _flatten(overrides):
             parts = key.split(".")
             if len(parts) != 2 or parts[0] not in _section_names():
-                raise InputError(f"unknown config key {key!r}")
+                raise ConfigError(f"unknown config key {key!r}")
             section = getattr(out, parts[0])
             fields = {f.name: f for f in dataclasses.fields(section)}
             if parts[1] not in fields:
-                raise InputError(f"unknown config key {key!r}")
+                raise ConfigError(f"unknown config key {key!r}")
             setattr(section, parts[1], _coerce(key, getattr(section, parts[1]), value))
         out.validate()
         return out
 
     def validate(self) -> None:
-        """Reject values the estimator cannot run with (as an InputError, not a crash)."""
+        """Reject values the estimator cannot run with (as a ConfigError, not a crash)."""
         choices = {
             ("imu", "units"): ("auto", "g", "mps2"),
             ("map", "point_rule"): ("mean", "nearest"),
         }
         for (sec, name), allowed in choices.items():
             if getattr(getattr(self, sec), name) not in allowed:
-                raise InputError(f"config key '{sec}.{name}' must be one of {', '.join(allowed)}")
+                raise ConfigError(f"config key '{sec}.{name}' must be one of {', '.join(allowed)}")
         positive = {
             "preprocess.scan_voxel": self.preprocess.scan_voxel,
             "preprocess.max_range": self.preprocess.max_range,
@@ -220,14 +220,14 @@ class MapConfig:
             "estimator.reset_rot_std": self.estimator.reset_rot_std,
         }
         if not 3 <= self.estimator.num_neighbors <= 32:  # a plane needs 3; the k-NN core ≤ 32
-            raise InputError("config key 'estimator.num_neighbors' must be in 3..32")
+            raise ConfigError("config key 'estimator.num_neighbors' must be in 3..32")
         if not self.imu.max_gap >= 0:
-            raise InputError("config key 'imu.max_gap' is out of range (0 turns it off)")
+            raise ConfigError("config key 'imu.max_gap' is out of range (0 turns it off)")
         if not 0 < self.occupancy.prob_miss < 0.5 < self.occupancy.prob_hit < 1:
-            raise InputError("config keys 'occupancy.prob_miss' < 0.5 < 'occupancy.prob_hit'")
+            raise ConfigError("config keys 'occupancy.prob_miss' < 0.5 < 'occupancy.prob_hit'")
         for key, v in positive.items():
             if not v > 0:
-                raise InputError(f"config key {key!r} is out of range")
+                raise ConfigError(f"config key {key!r} is out of range")
 
 
 def _section_names() -> list[str]:
@@ -249,24 +249,24 @@ def _coerce(key: str, current: Any, value: Any) -> Any:
     """Check a value against the default's type (ints accepted for floats)."""
     if isinstance(current, bool):
         if not isinstance(value, bool):
-            raise InputError(f"config key {key!r} must be true or false")
+            raise ConfigError(f"config key {key!r} must be true or false")
         return value
     if isinstance(current, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(f"config key {key!r} must be an integer")
+            raise ConfigError(f"config key {key!r} must be an integer")
         return value
     if isinstance(current, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(f"config key {key!r} must be a number")
+            raise ConfigError(f"config key {key!r} must be a number")
         return float(value)
     if isinstance(current, str):
         if not isinstance(value, str):
-            raise InputError(f"config key {key!r} must be a string")
+            raise ConfigError(f"config key {key!r} must be a string")
         return value
     if isinstance(current, list):
         arr = _as_float_array(key, value)
         if arr.shape != _shape(current):
-            raise InputError(f"config key {key!r} must have shape {_shape(current)}")
+            raise ConfigError(f"config key {key!r} must have shape {_shape(current)}")
         return arr.tolist()
     return value
 
@@ -277,7 +277,7 @@ def _as_float_array(key: str, value: Any) -> Any:
     try:
         return np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise InputError(f"config key {key!r} must be numbers") from None
+        raise ConfigError(f"config key {key!r} must be numbers") from None
 
 
 def _shape(current: list) -> tuple[int, ...]:

@@ -17,6 +17,10 @@ class InputError(LuojiaError):
     """An input file or argument is missing, malformed or unsupported."""
 
 
+class ConfigError(InputError):
+    """A configuration value (a TOML key, a planner limit) is unknown, mistyped or out of range."""
+
+
 class RecordingError(InputError):
     """A recording could not be read (unknown container, corrupt data, no usable topic)."""
 

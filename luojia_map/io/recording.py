@@ -19,7 +19,8 @@ import numpy as np
 
 from luojia_map.errors import InputError, RecordingError
 from luojia_map.io.codec import DecodeError, decode_cloud, decode_custom, decode_imu
-from luojia_map.io.sources import Source, TopicInfo, open_source
+from luojia_map.io.source import Source, TopicInfo
+from luojia_map.io.sources import open_source
 from luojia_map.types import STANDARD_GRAVITY, ImuSample, LidarScan
 
 #: Items are held this long (in stamp time) so LiDAR published after its IMU sorts in.

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from luojia_map.errors import RecordingError
+from luojia_map.io.source import StreamStatus
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MSG, OP_BAGHEADER, OP_INDEX, OP_CHUNK, OP_CHUNKINFO, OP_CONN = 2, 3, 4, 5, 6, 7
@@ -27,6 +28,9 @@ MAX_CHUNK = 1 << 31
 MAX_RECORD_DATA = 1 << 30  # one chunk or message this large is corruption, not data
 REPAIR_HINT = "repair it with `rosbag reindex` (ROS1) or re-record"
 
+#: A record header: field name -> raw value bytes.
+Header = dict[str, bytes]
+
 
 class BagFormatError(RecordingError):
     """The bag's record structure is broken at some byte position."""
@@ -34,9 +38,20 @@ class BagFormatError(RecordingError):
 
 @dataclass
 class Connection:
+    """A connection record: which topic and message type a connection id stands for."""
+
     conn: int
     topic: str
     msgtype: str
+
+
+@dataclass
+class BagMessage:
+    """A message record: its connection id, receive time and serialized bytes (a view)."""
+
+    conn: int
+    time_ns: int
+    data: memoryview
 
 
 @dataclass
@@ -49,12 +64,12 @@ class BagIndex:
     end_ns: int | None = None
 
 
-def parse_header(buf: bytes | memoryview, off: int = 0, length: int | None = None) -> dict:
+def parse_header(buf: bytes | memoryview, off: int = 0, length: int | None = None) -> Header:
     """Record header bytes -> {name: value bytes}."""
     end = len(buf) if length is None else off + length
     if end > len(buf):
         raise BagFormatError("record header runs past the data")
-    out: dict[str, bytes] = {}
+    out: Header = {}
     while off < end:
         if off + 4 > end:
             raise BagFormatError("record header field length is cut")
@@ -71,29 +86,31 @@ def parse_header(buf: bytes | memoryview, off: int = 0, length: int | None = Non
     return out
 
 
-def _u32(h: dict, key: str) -> int:
+def _u32(h: Header, key: str) -> int:
     v = h.get(key)
     if v is None or len(v) != 4:
         raise BagFormatError(f"record header lacks a 4-byte {key!r}")
-    return struct.unpack("<I", v)[0]
+    value: int = struct.unpack("<I", v)[0]
+    return value
 
 
-def _time(h: dict, key: str = "time") -> int:
+def _time(h: Header, key: str = "time") -> int:
     v = h.get(key)
     if v is None or len(v) != 8:
         raise BagFormatError(f"record header lacks an 8-byte {key!r}")
     sec, nsec = struct.unpack("<II", v)
-    return sec * 1_000_000_000 + nsec
+    t_ns: int = sec * 1_000_000_000 + nsec
+    return t_ns
 
 
-def _op(h: dict) -> int:
+def _op(h: Header) -> int:
     v = h.get("op")
     if v is None or len(v) != 1:
         raise BagFormatError("record header has no op code")
     return v[0]
 
 
-def _connection(h: dict, data: bytes | memoryview) -> Connection:
+def _connection(h: Header, data: bytes | memoryview) -> Connection:
     conn = _u32(h, "conn")
     topic = h.get("topic", b"").decode("utf-8", "replace")
     ch = parse_header(data)
@@ -138,7 +155,7 @@ class Ros1Bag:
 
     def _record_at(
         self, f: BinaryIO, pos: int, partial_data: bool = False
-    ) -> tuple[dict | None, bytes, int]:
+    ) -> tuple[Header | None, bytes, int]:
         """Record at ``pos`` -> (header, data, end). Header None at a clean end of file.
 
         With ``partial_data`` a record whose data runs past the end of the file returns what
@@ -201,18 +218,14 @@ class Ros1Bag:
 
     # -- chunk walking ---------------------------------------------------------------------
 
-    def records(
-        self, status: dict
-    ) -> Iterator[tuple[int, Connection | tuple[int, int], memoryview]]:
-        """Yield connection and message records in file order, parsed.
+    def records(self, status: StreamStatus) -> Iterator[Connection | BagMessage]:
+        """Connection and message records in file order, parsed.
 
-        Items are ``(OP_CONN, Connection, data)`` or ``(OP_MSG, (conn, time_ns), data)``;
-        records with a broken header are counted in ``status["bad_records"]`` and skipped.
-
-        ``status`` receives ``bytes_read``, ``stop_reason`` (None when the data section was
-        read to its end) and ``skipped_chunks``.
+        Records with a broken header are counted in ``status.bad_records`` and skipped, broken
+        chunks in ``status.skipped_chunks``; ``status.stop_reason`` stays None when the data
+        section was read to its end.
         """
-        status.update(bytes_read=self.data_start, stop_reason=None, skipped_chunks=0, bad_records=0)
+        status.bytes_read = self.data_start
         end = self.index_pos if self.index is not None else self.size
         pos = self.data_start
         with self.path.open("rb") as f:
@@ -223,7 +236,7 @@ class Ros1Bag:
                         break
                     op = _op(h)
                 except BagFormatError as exc:
-                    status["stop_reason"] = str(exc)
+                    status.stop_reason = str(exc)
                     return
                 at_end = nxt >= self.size  # this record reaches the end of the file
                 if op == OP_CHUNK:
@@ -231,61 +244,29 @@ class Ros1Bag:
                         inner, complete = self._chunk_data(h, data)
                     except BagFormatError as exc:
                         if at_end:
-                            status["stop_reason"] = f"file ends inside the chunk at byte {pos}"
+                            status.stop_reason = f"file ends inside the chunk at byte {pos}"
                             return
-                        status["skipped_chunks"] += 1
-                        status.setdefault("skip_reason", f"chunk at byte {pos}: {exc}")
+                        status.skip_chunk(f"chunk at byte {pos}: {exc}")
                         pos = nxt
                         continue
-                    mv = memoryview(inner)
-                    ipos = 0
-                    while ipos < len(mv):
-                        try:
-                            rec = self._inner_record(mv, ipos)
-                        except BagFormatError as exc:
-                            if not complete:
-                                break
-                            status["skipped_chunks"] += 1
-                            status.setdefault("skip_reason", f"chunk at byte {pos}: {exc}")
-                            break
-                        if rec is None:
-                            break
-                        iop, ih, idata, ipos = rec
-                        item = _parsed(iop, ih, idata, status)
-                        if item is not None:
-                            yield item
+                    yield from _chunk_records(inner, complete, pos, status)
                     if not complete and at_end:
-                        status["stop_reason"] = f"file ends inside the chunk at byte {pos}"
-                        status["bytes_read"] = self.size
+                        status.stop_reason = f"file ends inside the chunk at byte {pos}"
+                        status.bytes_read = self.size
                         return
                     if not complete:  # shorter than its header says, yet not at the end
-                        status["skipped_chunks"] += 1
-                        status.setdefault("skip_reason", f"chunk at byte {pos} is short")
+                        status.skip_chunk(f"chunk at byte {pos} is short")
                 elif op in (OP_CONN, OP_MSG):
                     if at_end and len(data) < _claimed(f, pos, self.size):
-                        status["stop_reason"] = f"file ends inside a record at byte {pos}"
+                        status.stop_reason = f"file ends inside a record at byte {pos}"
                         return
                     item = _parsed(op, h, memoryview(data), status)
                     if item is not None:
                         yield item
                 pos = nxt
-                status["bytes_read"] = pos
+                status.bytes_read = pos
 
-    @staticmethod
-    def _inner_record(mv: memoryview, ipos: int) -> tuple[int, dict, memoryview, int] | None:
-        if ipos + 4 > len(mv):
-            raise BagFormatError("chunk ends inside a record length")
-        (hlen,) = struct.unpack_from("<I", mv, ipos)
-        if hlen > MAX_HEADER or ipos + 8 + hlen > len(mv):
-            raise BagFormatError(f"chunk record at {ipos} claims a {hlen}-byte header")
-        ih = parse_header(mv, ipos + 4, hlen)
-        (dlen,) = struct.unpack_from("<I", mv, ipos + 4 + hlen)
-        dstart = ipos + 8 + hlen
-        if dlen > len(mv) - dstart:
-            raise BagFormatError(f"chunk record at {ipos} claims {dlen} data bytes")
-        return _op(ih), ih, mv[dstart : dstart + dlen], dstart + dlen
-
-    def _chunk_data(self, h: dict, data: bytes) -> tuple[bytes, bool]:
+    def _chunk_data(self, h: Header, data: bytes) -> tuple[bytes, bool]:
         """Decompressed chunk payload and whether it is complete."""
         comp = h.get("compression", b"none")
         size = _u32(h, "size")
@@ -309,16 +290,54 @@ class Ros1Bag:
         raise BagFormatError(f"unknown chunk compression {comp!r}")
 
 
+def _chunk_records(
+    inner: bytes, complete: bool, pos: int, status: StreamStatus
+) -> Iterator[Connection | BagMessage]:
+    """The records of the decompressed chunk at byte ``pos``, up to the first broken one.
+
+    A broken record in a complete chunk is damage (a skipped chunk); in a chunk the file ends
+    inside it is just where the data stops.
+    """
+    mv = memoryview(inner)
+    ipos = 0
+    while ipos < len(mv):
+        try:
+            op, h, data, ipos = _inner_record(mv, ipos)
+        except BagFormatError as exc:
+            if complete:
+                status.skip_chunk(f"chunk at byte {pos}: {exc}")
+            return
+        item = _parsed(op, h, data, status)
+        if item is not None:
+            yield item
+
+
+def _inner_record(mv: memoryview, ipos: int) -> tuple[int, Header, memoryview, int]:
+    """Record at ``ipos`` of a chunk -> (op, header, data view, next position)."""
+    if ipos + 4 > len(mv):
+        raise BagFormatError("chunk ends inside a record length")
+    (hlen,) = struct.unpack_from("<I", mv, ipos)
+    if hlen > MAX_HEADER or ipos + 8 + hlen > len(mv):
+        raise BagFormatError(f"chunk record at {ipos} claims a {hlen}-byte header")
+    ih = parse_header(mv, ipos + 4, hlen)
+    (dlen,) = struct.unpack_from("<I", mv, ipos + 4 + hlen)
+    dstart = ipos + 8 + hlen
+    if dlen > len(mv) - dstart:
+        raise BagFormatError(f"chunk record at {ipos} claims {dlen} data bytes")
+    return _op(ih), ih, mv[dstart : dstart + dlen], dstart + dlen
+
+
 def _parsed(
-    op: int, h: dict, data: memoryview, status: dict
-) -> tuple[int, Connection | tuple[int, int], memoryview] | None:
+    op: int, h: Header, data: memoryview, status: StreamStatus
+) -> Connection | BagMessage | None:
+    """The connection or message a record holds (None for other records and broken ones)."""
     try:
         if op == OP_CONN:
-            return op, _connection(h, data), data
+            return _connection(h, data)
         if op == OP_MSG:
-            return op, (_u32(h, "conn"), _time(h)), data
+            return BagMessage(_u32(h, "conn"), _time(h), data)
     except BagFormatError:
-        status["bad_records"] = status.get("bad_records", 0) + 1
+        status.bad_records += 1
     return None
 
 

@@ -53,7 +53,7 @@ def test_ouster_ros1_profile_mcap() -> None:
     assert rec.container == "mcap-ros1"
     assert rec.lidar_topic == "/os1_cloud_node/points" and rec.imu_topic == "/os1_cloud_node/imu"
     assert len(scans) == 2 and len(imus) == 17
-    assert rec.imu_units == "mps2" and info["imu_units"] == "mps2"
+    assert rec.imu_units == "mps2" and info.imu_units == "mps2"
     for s in scans:
         assert 45_000 < s.num_points < 46_500  # of 131072, the rest are zero (no return)
         assert s.has_point_times
@@ -63,9 +63,9 @@ def test_ouster_ros1_profile_mcap() -> None:
     assert np.all(np.abs(norms - 9.8) < 0.8)
     stamps = np.array([m.t for m in imus])
     np.testing.assert_allclose(np.diff(stamps), 0.01, atol=5e-4)
-    rates = {t["name"]: t["rate_hz"] for t in info["topics"]}
+    rates = {t.name: t.rate_hz for t in info.topics}
     assert rates["/os1_cloud_node/imu"] == pytest.approx(100.0, rel=0.02)
-    assert info["points_per_scan_median"] == pytest.approx(45_762.5)
+    assert info.points_per_scan_median == pytest.approx(45_762.5)
     assert any(
         "not synchronised" in w for w in rec.warnings
     )  # IMU in sensor time, LiDAR in ROS time
@@ -85,7 +85,7 @@ def test_luminar_ros1_bag_split_time_fields() -> None:
     rec, scans, imus, info = _read(path)
     assert rec.container == "ros1-bag" and rec.imu_topic is None and rec.imu_units is None
     assert len(scans) == 5 and imus == []
-    assert info["imu_units"] is None
+    assert info.imu_units is None
     for s in scans:
         assert 35_000 < s.num_points < 37_000
         assert s.has_point_times and s.offsets.min() == 0.0 and 0.08 < s.offsets.max() < 0.1
@@ -117,7 +117,7 @@ def test_vlp16_pcd_folder_absolute_seconds() -> None:
         ref = ref[(ref != 0).any(axis=1)]
         np.testing.assert_array_equal(s.points, ref)
         assert s.line.max() <= 15  # ring of a 16-line sensor
-    assert info["points_per_scan_median"] == pytest.approx(np.median([s.num_points for s in scans]))
+    assert info.points_per_scan_median == pytest.approx(np.median([s.num_points for s in scans]))
 
 
 def test_info_json_on_real_file(capsys: pytest.CaptureFixture[str]) -> None:

@@ -58,12 +58,11 @@ def test_round_trip_points_times_imu(tmp_path: Path, suffix: str, accel_in_g: bo
         np.testing.assert_allclose(b.accel, a.accel, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(b.gyro, a.gyro, rtol=0, atol=0)
     assert (
-        info["container"]
-        in {".bag": "ros1-bag", ".mcap": "mcap-ros2", ".db3": "ros2-bag-db3"}[suffix]
+        info.container in {".bag": "ros1-bag", ".mcap": "mcap-ros2", ".db3": "ros2-bag-db3"}[suffix]
     )
-    assert info["points_per_scan_median"] == 1500
-    assert abs(info["duration_s"] - 0.995) < 1e-6
-    rates = {t["name"]: t["rate_hz"] for t in info["topics"]}
+    assert info.points_per_scan_median == 1500
+    assert abs(info.duration_s - 0.995) < 1e-6
+    rates = {t.name: t.rate_hz for t in info.topics}
     assert abs(rates["/livox/lidar"] - 10.0) < 1e-3 and abs(rates["/livox/imu"] - 200.0) < 1e-3
 
 
@@ -232,7 +231,7 @@ def test_bag_from_rosbags_writer(tmp_path: Path, compression: str | None) -> Non
         scans, imus = _split(list(rec.messages()))
         info = rec.info()
     assert len(scans) == 6 and len(imus) == 60
-    assert info["topics"] == [
+    assert info.to_dict()["topics"] == [
         {
             "name": "/os/imu",
             "type": "sensor_msgs/Imu",
@@ -480,7 +479,7 @@ def test_ros1_livox_ros_driver_custom_msg_and_reordering(tmp_path: Path) -> None
         for s in pending:
             w.write(c, round((s.t0 + 0.1) * 1e9), encode_custom_ros1(s))
     with open_recording(p) as rec:
-        assert rec.info()["topics"][1]["type"] == "livox_ros_driver/CustomMsg"
+        assert rec.info().topics[1].type == "livox_ros_driver/CustomMsg"
         got = list(rec.messages())
     assert rec.warnings == []
     keys = [m.t0 if isinstance(m, LidarScan) else m.t for m in got]
@@ -501,6 +500,22 @@ def test_info_cli_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
         run(["info", str(p), "--json", "--imu-units", "mps2", "--lidar-topic", "/livox/lidar"]) == 0
     )
     data = json.loads(capsys.readouterr().out)
+    # the keys and their order are a contract (RecordingInfo's fields)
+    assert list(data) == [
+        "path",
+        "container",
+        "duration_s",
+        "topics",
+        "lidar_topic",
+        "imu_topic",
+        "num_scans",
+        "points_per_scan_median",
+        "has_point_times",
+        "imu_units",
+        "clock_offset_s",
+        "warnings",
+    ]
+    assert [list(t) for t in data["topics"]] == [["name", "type", "count", "rate_hz"]] * 2
     assert data["imu_units"] == "mps2" and data["container"] == "mcap-ros2"
     assert data["points_per_scan_median"] == 200 and data["duration_s"] == pytest.approx(0.495)
     assert run(["info", str(p)]) == 0

@@ -7,11 +7,19 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.console import JustifyMethod
 from rich.table import Table
 
 from luojia_cli.app import app
 from luojia_cli.common import console, err_console
 from luojia_map.io import open_recording
+
+_COLUMNS: tuple[tuple[str, JustifyMethod], ...] = (
+    ("topic", "left"),
+    ("type", "left"),
+    ("count", "right"),
+    ("rate Hz", "right"),
+)
 
 
 @app.command("info")
@@ -41,32 +49,25 @@ def info(
     ) as rec:
         data = rec.info()
     if as_json:
-        typer.echo(json.dumps(data))
+        typer.echo(json.dumps(data.to_dict()))
         return
-    console.print(f"[bold]{data['path']}[/bold]  ({data['container']}, {data['duration_s']:.3f} s)")
+    console.print(f"[bold]{data.path}[/bold]  ({data.container}, {data.duration_s:.3f} s)")
     table = Table(show_header=True, header_style="bold")
-    for col, just in (
-        ("topic", "left"),
-        ("type", "left"),
-        ("count", "right"),
-        ("rate Hz", "right"),
-    ):
-        table.add_column(col, justify=just)  # type: ignore[arg-type]
-    for t in data["topics"]:
-        role = {
-            data["lidar_topic"]: " [green](LiDAR)[/green]",
-            data["imu_topic"]: " [green](IMU)[/green]",
-        }
-        table.add_row(
-            t["name"] + role.get(t["name"], ""), t["type"], str(t["count"]), f"{t['rate_hz']:.2f}"
-        )
+    for col, just in _COLUMNS:
+        table.add_column(col, justify=just)
+    role = {
+        data.lidar_topic: " [green](LiDAR)[/green]",
+        data.imu_topic: " [green](IMU)[/green]",
+    }
+    for t in data.topics:
+        table.add_row(t.name + role.get(t.name, ""), t.type, str(t.count), f"{t.rate_hz:.2f}")
     console.print(table)
     console.print(
-        f"LiDAR topic: {data['lidar_topic']}  points/scan (median): "
-        f"{data['points_per_scan_median']:.0f}  per-point times: "
-        f"{'yes' if data['has_point_times'] else 'no (deskew off)'}"
+        f"LiDAR topic: {data.lidar_topic}  points/scan (median): "
+        f"{data.points_per_scan_median:.0f}  per-point times: "
+        f"{'yes' if data.has_point_times else 'no (deskew off)'}"
     )
-    units = {"g": "g (scaled by 9.80665)", "mps2": "m/s²", None: "-"}[data["imu_units"]]
-    console.print(f"IMU topic: {data['imu_topic'] or 'none'}  acceleration units: {units}")
-    for w in data["warnings"]:
+    units = {"g": "g (scaled by 9.80665)", "mps2": "m/s²", None: "-"}[data.imu_units]
+    console.print(f"IMU topic: {data.imu_topic or 'none'}  acceleration units: {units}")
+    for w in data.warnings:
         err_console.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)

@@ -21,14 +21,18 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import argparse
 import statistics
+import sys
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test helpers
+
+from support.io_streams import random_mid360_messages
+
 from luojia_map.io import open_recording, write_recording
 from luojia_map.io.msgdefs import ros1_store, ros2_store
-from luojia_map.io.testing import synthetic_messages
 from luojia_map.sensors import MID360_POINT_RATE
 from luojia_map.types import LidarScan
 
@@ -87,7 +91,7 @@ def main() -> None:
         for suffix, baseline in ((".bag", rosbags_bag), (".mcap", rosbags_mcap)):
             path = write_recording(
                 Path(tmp) / f"mid360{suffix}",
-                synthetic_messages(args.duration, args.points, seed=0),
+                random_mid360_messages(args.duration, args.points, seed=0),
             )
             t_ours, n_ours = timed(ours, path, args.repeats)
             t_base, n_base = timed(baseline, path, args.repeats)
@@ -104,7 +108,8 @@ def main() -> None:
     for name, size, n, t_o, t_b in rows:
         print(
             f"{name:12s} {size / 1e6:7.1f} {n:10d} {t_o:8.3f} {n / t_o / 1e6:12.1f} "
-            f"{t_b:10.3f} {n / t_b / 1e6:15.2f} {t_b / t_o:7.1f} {n / t_o / MID360_POINT_RATE:12.0f}"
+            f"{t_b:10.3f} {n / t_b / 1e6:15.2f} {t_b / t_o:7.1f} "
+            f"{n / t_o / MID360_POINT_RATE:12.0f}"
         )
     worst = min(n / t_o for _, _, n, t_o, _ in rows)
     verdict = "meets" if worst >= 20 * MID360_POINT_RATE else "MISSES"

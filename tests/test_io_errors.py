@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rosbags.rosbag1 import Writer as Ros1Writer
+from support.io_streams import random_mid360_messages
 
 from luojia_cli.main import run
 from luojia_map.errors import InputError, RecordingError
 from luojia_map.io import open_recording, write_recording
 from luojia_map.io.codec import DecodeError, decode_cloud
 from luojia_map.io.msgdefs import ros1_store
-from luojia_map.io.testing import synthetic_messages
 from luojia_map.types import ImuSample, LidarScan
 
 
@@ -47,7 +47,7 @@ def test_missing_file_and_unknown_container(
 
 
 def test_corrupt_bag_and_mcap(tmp_path: Path) -> None:
-    good = write_recording(tmp_path / "g.bag", synthetic_messages(0.3, 200))
+    good = write_recording(tmp_path / "g.bag", random_mid360_messages(0.3, 200))
     data = bytearray(good.read_bytes())
     bad = tmp_path / "bad.bag"
     bad.write_bytes(b"#ROSBAG V1.2\n" + bytes(data[13:]))
@@ -60,7 +60,7 @@ def test_corrupt_bag_and_mcap(tmp_path: Path) -> None:
     bad.write_bytes(bytes(data))
     with pytest.raises(RecordingError, match="corrupt ROS1 bag: no bag header record"):
         open_recording(bad)
-    m = write_recording(tmp_path / "g.mcap", synthetic_messages(0.3, 200)).read_bytes()
+    m = write_recording(tmp_path / "g.mcap", random_mid360_messages(0.3, 200)).read_bytes()
     badm = tmp_path / "bad.mcap"
     badm.write_bytes(b"\x00" * 8 + m[8:])
     with pytest.raises(RecordingError, match=r"bad\.mcap: corrupt MCAP: bad magic.*mcap recover"):
@@ -101,11 +101,11 @@ def test_no_lidar_topic(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     # written by us with IMU only: the LiDAR connection exists but is empty
     q = write_recording(
         tmp_path / "imu_only2.bag",
-        (m for m in synthetic_messages(0.3, 10) if isinstance(m, ImuSample)),
+        (m for m in random_mid360_messages(0.3, 10) if isinstance(m, ImuSample)),
     )
     with pytest.raises(RecordingError, match="holds no messages"):
         open_recording(q)
-    good = write_recording(tmp_path / "g.bag", synthetic_messages(0.2, 100))
+    good = write_recording(tmp_path / "g.bag", random_mid360_messages(0.2, 100))
     with pytest.raises(RecordingError, match="no LiDAR topic '/velodyne'"):
         open_recording(good, lidar_topic="/velodyne")
     with pytest.raises(RecordingError, match="no IMU topic '/livox/lidar'"):
@@ -114,7 +114,7 @@ def test_no_lidar_topic(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
 
 def test_empty_scans(tmp_path: Path) -> None:
     def stream(empty_every: int):
-        for k, m in enumerate(m for m in synthetic_messages(0.5, 300) if True):
+        for k, m in enumerate(m for m in random_mid360_messages(0.5, 300) if True):
             if isinstance(m, LidarScan) and (empty_every == 1 or k % empty_every == 0):
                 m = LidarScan.from_points(m.t0, np.zeros((0, 3)), offsets=np.zeros(0))
             yield m
@@ -128,7 +128,7 @@ def test_empty_scans(tmp_path: Path) -> None:
         LidarScan.from_points(m.t0, np.zeros((50, 3)), offsets=np.zeros(50))
         if isinstance(m, LidarScan)
         else m
-        for m in synthetic_messages(0.3, 50)
+        for m in random_mid360_messages(0.3, 50)
     )
     p = write_recording(tmp_path / "zeros.bag", zeros)
     with pytest.raises(RecordingError, match="are empty"):
@@ -139,7 +139,7 @@ def test_empty_scans(tmp_path: Path) -> None:
 
 
 def test_some_empty_scans_are_skipped_with_a_warning(tmp_path: Path) -> None:
-    src = list(synthetic_messages(0.5, 300))
+    src = list(random_mid360_messages(0.5, 300))
     idx = [i for i, m in enumerate(src) if isinstance(m, LidarScan)]
     src[idx[1]] = LidarScan.from_points(src[idx[1]].t0, np.zeros((0, 3)), offsets=np.zeros(0))
     p = write_recording(tmp_path / "some.mcap", iter(src))
@@ -149,7 +149,7 @@ def test_some_empty_scans_are_skipped_with_a_warning(tmp_path: Path) -> None:
 
 
 def test_time_going_backwards_is_dropped_with_warning(tmp_path: Path) -> None:
-    src = list(synthetic_messages(1.0, 100))
+    src = list(random_mid360_messages(1.0, 100))
     scans_in = [m for m in src if isinstance(m, LidarScan)]
     # the 6th scan and one IMU sample jump back in time (a clock reset)
     scans_in[5].t0 = scans_in[2].t0 - 0.05
@@ -206,7 +206,7 @@ def _unindexed(bag: bytes) -> bytes:
 
 
 def test_unindexed_bag_reads_everything_with_warning(tmp_path: Path) -> None:
-    src = list(synthetic_messages(1.0, 3000))
+    src = list(random_mid360_messages(1.0, 3000))
     p = write_recording(tmp_path / "full.bag", iter(src))
     cut = tmp_path / "killed.bag"
     cut.write_bytes(_unindexed(p.read_bytes()))
@@ -226,7 +226,7 @@ def test_unindexed_bag_reads_everything_with_warning(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("suffix", [".bag", ".mcap"])
 def test_truncated_recording_reads_prefix(tmp_path: Path, suffix: str) -> None:
-    src = list(synthetic_messages(2.0, 3000))
+    src = list(random_mid360_messages(2.0, 3000))
     ref = [m for m in src if isinstance(m, LidarScan)]
     data = write_recording(tmp_path / f"full{suffix}", iter(src)).read_bytes()
     cut = tmp_path / f"cut{suffix}"
@@ -258,7 +258,7 @@ def test_killed_rosbag_record_with_open_chunk(tmp_path: Path) -> None:
     The messages of that open chunk then follow its empty chunk record directly: they must
     still be read, up to the last complete one.
     """
-    src = list(synthetic_messages(2.0, 3000))
+    src = list(random_mid360_messages(2.0, 3000))
     bag = bytearray(_unindexed(write_recording(tmp_path / "full.bag", iter(src)).read_bytes()))
     pos, hlen, dlen = _chunk_positions(bytes(bag))[-1]
     header = bag[pos + 4 : pos + 4 + hlen]

@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support.io_streams import random_mid360_messages, write_pcd
 
 from luojia_map.errors import LuojiaError
 from luojia_map.io import open_recording, write_recording
 from luojia_map.io.codec import encode_custom_ros1
-from luojia_map.io.testing import synthetic_messages, write_pcd
 from luojia_map.types import LidarScan
 
 REAL = Path(__file__).parents[1].parent / "shared/data/real"
@@ -101,7 +101,7 @@ def seed_bytes(messages: list, kind: str, folder: Path) -> bytes:
 def _seed(name: str) -> bytes:
     """Small recordings to mutate, written once per session."""
     if name not in _SEEDS:
-        msgs = list(synthetic_messages(0.5, 300, seed=7, zero_fraction=0.1))
+        msgs = list(random_mid360_messages(0.5, 300, seed=7, zero_fraction=0.1))
         _SEEDS[name] = seed_bytes(msgs, name, _DIR)
     return _SEEDS[name]
 
@@ -167,7 +167,7 @@ def test_absurd_custommsg_point_count_refused_before_allocating(tmp_path: Path) 
     data = bytearray(_seed("bag"))
     scans = [
         m
-        for m in synthetic_messages(0.5, 300, seed=7, zero_fraction=0.1)
+        for m in random_mid360_messages(0.5, 300, seed=7, zero_fraction=0.1)
         if isinstance(m, LidarScan)
     ]
     head = encode_custom_ros1(scans[2])[:47][4:]  # the message up to its point array, no seq
@@ -189,7 +189,7 @@ def test_absurd_custommsg_point_count_refused_before_allocating(tmp_path: Path) 
 
 
 def _sweep(tmp_path: Path, suffix: str, step: int) -> list[int]:
-    src = list(synthetic_messages(2.0, 3000, seed=11))
+    src = list(random_mid360_messages(2.0, 3000, seed=11))
     ref = [m for m in src if isinstance(m, LidarScan)]
     data = write_recording(tmp_path / f"full{suffix}", iter(src)).read_bytes()
     counts = []

@@ -9,12 +9,12 @@ import pytest
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
+from support.io_streams import random_mid360_messages
 
 from luojia_map import native
 from luojia_map.io import ScanFilter, open_recording, write_recording
 from luojia_map.io.codec import decode_cloud, decode_custom, decode_imu, encode_custom_ros1
 from luojia_map.io.msgdefs import ros1_store, ros2_store
-from luojia_map.io.testing import synthetic_messages
 from luojia_map.types import STANDARD_GRAVITY, ImuSample, LidarScan
 
 
@@ -27,7 +27,7 @@ def _split(msgs):
 @pytest.mark.parametrize("suffix", [".bag", ".mcap", ".db3"])
 @pytest.mark.parametrize("accel_in_g", [True, False])
 def test_round_trip_points_times_imu(tmp_path: Path, suffix: str, accel_in_g: bool) -> None:
-    src = list(synthetic_messages(duration=1.0, points_per_scan=1500, seed=3))
+    src = list(random_mid360_messages(duration=1.0, points_per_scan=1500, seed=3))
     out = write_recording(tmp_path / f"rec{suffix}", iter(src), accel_in_g=accel_in_g)
     assert out.exists()
     with open_recording(out) as rec:
@@ -67,7 +67,9 @@ def test_round_trip_points_times_imu(tmp_path: Path, suffix: str, accel_in_g: bo
 
 
 def test_zero_points_are_missing_returns(tmp_path: Path) -> None:
-    src = list(synthetic_messages(duration=0.3, points_per_scan=1000, zero_fraction=0.3, seed=1))
+    src = list(
+        random_mid360_messages(duration=0.3, points_per_scan=1000, zero_fraction=0.3, seed=1)
+    )
     for suffix in (".bag", ".mcap"):
         p = write_recording(tmp_path / f"z{suffix}", iter(src))
         scans, _ = _split(list(open_recording(p).messages()))
@@ -83,7 +85,7 @@ def test_custom_msg_matches_rosbags_serializers(kernels: str) -> None:
     byte orders); the compiled decoder and the numpy one drop the same non-returns."""
     if kernels == "compiled" and native.kernels() is None:
         pytest.skip("the compiled core is not built")
-    src = synthetic_messages(0.1, 40, zero_fraction=0.2, seed=5)
+    src = random_mid360_messages(0.1, 40, zero_fraction=0.2, seed=5)
     scan = next(m for m in src if isinstance(m, LidarScan))
     scan.points[3] = (np.nan, 1.0, 2.0)  # a NaN return and an overflowing one
     scan.points[4] = (3e38, 3e38, 0.0)
@@ -377,7 +379,7 @@ def test_scan_filter() -> None:
 
 
 def test_scan_filter_in_reader_and_topic_override(tmp_path: Path) -> None:
-    p = write_recording(tmp_path / "f.bag", synthetic_messages(0.2, 500, seed=9))
+    p = write_recording(tmp_path / "f.bag", random_mid360_messages(0.2, 500, seed=9))
     with open_recording(
         p, scan_filter=ScanFilter(blind=0.0, every_nth=5, drop_noise_tags=False)
     ) as rec:
@@ -390,11 +392,11 @@ def test_scan_filter_in_reader_and_topic_override(tmp_path: Path) -> None:
 
 def test_write_recording_is_atomic_and_streams(tmp_path: Path) -> None:
     target = tmp_path / "a.bag"
-    write_recording(target, synthetic_messages(0.2, 100))
+    write_recording(target, random_mid360_messages(0.2, 100))
     before = target.read_bytes()
 
     def broken():
-        yield from synthetic_messages(0.1, 100)
+        yield from random_mid360_messages(0.1, 100)
         raise RuntimeError("simulator died")
 
     with pytest.raises(RuntimeError):
@@ -452,14 +454,14 @@ def test_written_files_have_normal_permissions(tmp_path: Path) -> None:
     mask = os.umask(0)
     os.umask(mask)
     for suffix in (".bag", ".mcap"):
-        p = write_recording(tmp_path / f"perm{suffix}", synthetic_messages(0.1, 10))
+        p = write_recording(tmp_path / f"perm{suffix}", random_mid360_messages(0.1, 10))
         assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
 
 
 def test_ros1_livox_ros_driver_custom_msg_and_reordering(tmp_path: Path) -> None:
     """The old ROS1 driver's type name reads too; scans recorded after their IMU sort in."""
     store = ros1_store()
-    src = list(synthetic_messages(0.5, 400, seed=12))
+    src = list(random_mid360_messages(0.5, 400, seed=12))
     p = tmp_path / "old_driver.bag"
     with Ros1Writer(p) as w:
         c = w.add_connection("/livox/lidar", "livox_ros_driver/msg/CustomMsg", typestore=store)
@@ -495,7 +497,7 @@ def test_info_cli_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 
     from luojia_cli.main import run
 
-    p = write_recording(tmp_path / "c.mcap", synthetic_messages(0.5, 200))
+    p = write_recording(tmp_path / "c.mcap", random_mid360_messages(0.5, 200))
     assert (
         run(["info", str(p), "--json", "--imu-units", "mps2", "--lidar-topic", "/livox/lidar"]) == 0
     )
@@ -528,9 +530,9 @@ def test_info_cli_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 
 def test_pcd_folder_without_stamped_names(tmp_path: Path) -> None:
     """Names that are not stamps: absolute point times place the scans (no spacing warning)."""
-    from luojia_map.io.testing import write_pcd
+    from support.io_streams import write_pcd
 
-    scans_in = [m for m in synthetic_messages(0.3, 100, seed=4) if isinstance(m, LidarScan)]
+    scans_in = [m for m in random_mid360_messages(0.3, 100, seed=4) if isinstance(m, LidarScan)]
     for k, s in enumerate(scans_in):
         write_pcd(tmp_path / f"scan_{k:03d}.pcd", s)
     with open_recording(tmp_path) as rec:

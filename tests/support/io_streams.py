@@ -1,8 +1,10 @@
-"""Small synthetic MID-360-like message streams for tests and the read benchmark.
+"""Random MID-360-shaped message streams and a PCD writer, for the reader tests and benchmark.
 
-Not a simulator (see ``luojia_map.sim``): points are random but shaped like the MID-360's
-output (per-point offsets over 0.1 s, reflectivity 0..255, tags, 4 lines, some zero points
-marking missing returns), so readers can be checked exactly against what was written.
+Not a simulator (see ``luojia_map.sim``) nor the geometric stream of ``lio.synthetic`` (a box
+world seen along a trajectory): points here are random, but shaped like the MID-360's output
+(per-point offsets over 0.1 s, reflectivity 0..255, tags, 4 lines, some zero points marking
+missing returns), and the IMU is at rest, so readers can be checked exactly against what was
+written.
 """
 
 from __future__ import annotations
@@ -14,27 +16,31 @@ import numpy as np
 
 from luojia_map.types import STANDARD_GRAVITY, ImuSample, LidarScan
 
+SCAN_RATE_HZ = 10.0
+IMU_RATE_HZ = 200.0
+#: First stamp: an epoch-like time, as a real recording has.
+T_START = 1_700_000_000.0
 
-def synthetic_messages(
+
+def random_mid360_messages(
     duration: float = 1.0,
     points_per_scan: int = 2000,
     *,
-    t_start: float = 1_700_000_000.0,
     seed: int = 0,
-    scan_rate: float = 10.0,
-    imu_rate: float = 200.0,
     zero_fraction: float = 0.0,
 ) -> Iterator[LidarScan | ImuSample]:
-    """Scans and IMU samples in time order (IMU at rest: accel ≈ (0, 0, g) m/s²)."""
+    """Scans of random points and IMU samples at rest (accel ≈ (0, 0, g) m/s²), in time order.
+
+    ``zero_fraction`` of the points are all-zero (missing returns, which readers drop).
+    """
     rng = np.random.default_rng(seed)
-    n_scans = round(duration * scan_rate)
-    per_scan = round(imu_rate / scan_rate)
-    dt_scan = 1.0 / scan_rate
-    for k in range(n_scans):
-        t0 = t_start + k * dt_scan
+    per_scan = round(IMU_RATE_HZ / SCAN_RATE_HZ)
+    dt_scan = 1.0 / SCAN_RATE_HZ
+    for k in range(round(duration * SCAN_RATE_HZ)):
+        t0 = T_START + k * dt_scan
         for j in range(per_scan):
             yield ImuSample(
-                t=t0 + j / imu_rate,
+                t=t0 + j / IMU_RATE_HZ,
                 gyro=rng.normal(0.0, 0.01, 3),
                 accel=np.array([0.0, 0.0, STANDARD_GRAVITY]) + rng.normal(0.0, 0.02, 3),
             )

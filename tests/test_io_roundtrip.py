@@ -423,7 +423,8 @@ def test_ply_and_ascii_pcd_folders(tmp_path: Path) -> None:
         arr["x"], arr["y"], arr["z"], arr["t"] = xyz[:, 0], xyz[:, 1], xyz[:, 2], t
         head = (
             f"ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\n"
-            "property float y\nproperty float z\nproperty float intensity\nproperty float t\nend_header\n"
+            "property float y\nproperty float z\nproperty float intensity\nproperty float t\n"
+            "end_header\n"
         )
         (ply_dir / f"{stamp_ns}.ply").write_bytes(head.encode() + arr.tobytes())
         rows = "\n".join(f"{a:.6f} {b:.6f} {c:.6f}" for a, b, c in xyz.tolist())

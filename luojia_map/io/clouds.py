@@ -150,14 +150,14 @@ def _read_pcd_compressed(
 
     # open3d would print its own warning for a corrupt stream; the error below says it.
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        cloud = o3d.t.io.read_point_cloud(str(path), format="pcd")
+        cloud = o3d.t.io.read_point_cloud(path, format="pcd")
     attrs = {k: cloud.point[k].numpy() for k in cloud.point}
     if len(attrs.get("positions", ())) != npts:
         raise RecordingError(
             f"binary_compressed PCD: decoded {len(attrs.get('positions', ()))} of {npts} points"
         )
     out = np.empty(npts, dt)
-    for name in dt.names:
+    for name in dt.names or ():
         if name in ("x", "y", "z"):
             out[name] = attrs["positions"][:, "xyz".index(name)]
         elif name in attrs:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import struct
+from typing import Any
 
 import numpy as np
 
@@ -62,7 +63,7 @@ class _Cursor:
                 f"message truncated: needs {n} bytes at offset {self.pos} of {len(self.buf)}"
             )
 
-    def unpack(self, fmt: str, size: int, align: int) -> tuple:
+    def unpack(self, fmt: str, size: int, align: int) -> tuple[Any, ...]:
         self.align(align)
         self.need(size)
         vals = struct.unpack_from(self.end + fmt, self.buf, self.pos)
@@ -70,18 +71,18 @@ class _Cursor:
         return vals
 
     def u8(self) -> int:
-        return self.unpack("B", 1, 1)[0]
+        return int(self.unpack("B", 1, 1)[0])
 
     def u32(self) -> int:
-        return self.unpack("I", 4, 4)[0]
+        return int(self.unpack("I", 4, 4)[0])
 
     def i32(self) -> int:
-        return self.unpack("i", 4, 4)[0]
+        return int(self.unpack("i", 4, 4)[0])
 
     def u64(self) -> int:
-        return self.unpack("Q", 8, 8)[0]
+        return int(self.unpack("Q", 8, 8)[0])
 
-    def f64(self, n: int) -> tuple:
+    def f64(self, n: int) -> tuple[float, ...]:
         return self.unpack(f"{n}d", 8 * n, 8)
 
     def string(self) -> str:
@@ -179,6 +180,7 @@ def _xyz(arr: np.ndarray) -> np.ndarray:
     """
     n = len(arr)
     f = arr.dtype.fields
+    assert f is not None  # a structured array: the callers checked its x, y, z
     fx, fy, fz = f["x"], f["y"], f["z"]
     f4 = np.dtype("<f4")
     if (
@@ -310,7 +312,8 @@ def cloud_array(buf: bytes | memoryview, cdr: bool) -> tuple[float, str, np.ndar
     need = (height - 1) * rs + width * point_step
     if need > ndata:
         raise DecodeError(
-            f"PointCloud2 claims {height}x{width} points of {point_step} bytes but holds {ndata} bytes"
+            f"PointCloud2 claims {height}x{width} points of {point_step} bytes but holds "
+            f"{ndata} bytes"
         )
     if rs == width * point_step:
         arr = np.frombuffer(c.buf, dtype=dt, count=n, offset=data_off)

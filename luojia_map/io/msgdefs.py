@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+from rosbags.interfaces.typing import Typesdict
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -40,7 +41,7 @@ IMU_TYPE = "sensor_msgs/msg/Imu"
 
 
 def _register_livox(store: Typestore) -> Typestore:
-    types: dict = {}
+    types: Typesdict = {}
     for pkg in LIVOX_PACKAGES:
         types.update(get_types_from_msg(CUSTOM_POINT_MSG, f"{pkg}/msg/CustomPoint"))
         types.update(get_types_from_msg(CUSTOM_MSG.format(pkg=pkg), f"{pkg}/msg/CustomMsg"))

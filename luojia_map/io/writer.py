@@ -15,10 +15,11 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
+from rosbags.typesys.store import Typestore
 
 from luojia_map.errors import OutputError
 from luojia_map.io.codec import LIVOX_CLOUD, encode_custom_ros1, livox_cloud_points, split_stamp
@@ -37,6 +38,18 @@ LIDAR_FRAME = "livox_frame"
 IMU_FRAME = "livox_frame"
 
 _Serializer = Callable[[LidarScan | ImuSample, int], tuple[str, int, bytes]]
+#: Topic names by stream: ``{"lidar": ..., "imu": ...}``.
+Topics = dict[str, str]
+
+
+def _field_offsets(dt: np.dtype) -> dict[str, int]:
+    fields = dt.fields
+    assert fields is not None  # a structured dtype
+    return {name: int(f[1]) for name, f in fields.items()}
+
+
+#: Byte offset of each field of the xfer-0 point, for the PointField list.
+_LIVOX_OFFSETS = _field_offsets(LIVOX_CLOUD)
 
 
 def _stamp_ns(t: float) -> int:
@@ -44,21 +57,24 @@ def _stamp_ns(t: float) -> int:
     return sec * 1_000_000_000 + nsec
 
 
-def _imu_msg(store, s: ImuSample, accel_in_g: bool, seq: int):
+def _imu_msg(store: Typestore, s: ImuSample, accel_in_g: bool, seq: int) -> object:
     T = store.types
     sec, nsec = split_stamp(s.t)
     acc = np.asarray(s.accel, np.float64) / (STANDARD_GRAVITY if accel_in_g else 1.0)
     gyr = np.asarray(s.gyro, np.float64)
-    header_args = {"stamp": T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)}
-    header_args["frame_id"] = IMU_FRAME
-    if "seq" in T["std_msgs/msg/Header"].__dataclass_fields__:
-        header_args = {"seq": seq, **header_args}
+    Header = T["std_msgs/msg/Header"]
+    stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+    header = (
+        Header(seq=seq, stamp=stamp, frame_id=IMU_FRAME)
+        if _header_has_seq(store)
+        else Header(stamp=stamp, frame_id=IMU_FRAME)
+    )
     cov = np.zeros(9, np.float64)
     ocov = cov.copy()
     ocov[0] = -1.0  # REP-145: orientation not provided
     V = T["geometry_msgs/msg/Vector3"]
     return T["sensor_msgs/msg/Imu"](
-        header=T["std_msgs/msg/Header"](**header_args),
+        header=header,
         orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
         orientation_covariance=ocov,
         angular_velocity=V(x=float(gyr[0]), y=float(gyr[1]), z=float(gyr[2])),
@@ -68,13 +84,18 @@ def _imu_msg(store, s: ImuSample, accel_in_g: bool, seq: int):
     )
 
 
-def _cloud2_msg(scan: LidarScan):
+def _header_has_seq(store: Typestore) -> bool:
+    """ROS1 headers carry a sequence number, ROS2 headers do not."""
+    return any(name == "seq" for name, _ in store.fielddefs["std_msgs/msg/Header"][1])
+
+
+def _cloud2_msg(scan: LidarScan) -> object:
     """A rosbags PointCloud2 object in the livox xfer-0 layout; data is one numpy buffer."""
     T = ros2_store().types
     sec, nsec = split_stamp(scan.t0)
     PF = T["sensor_msgs/msg/PointField"]
     fields = [
-        PF(name=name, offset=LIVOX_CLOUD.fields[name][1], datatype=dt, count=1)
+        PF(name=name, offset=_LIVOX_OFFSETS[name], datatype=dt, count=1)
         for name, dt in (
             ("x", 7),
             ("y", 7),
@@ -128,32 +149,36 @@ def _ros2_serializer(accel_in_g: bool) -> _Serializer:
     return ser
 
 
-def _check_message(m: object) -> None:
-    if not isinstance(m, LidarScan | ImuSample):
-        raise OutputError(f"write_recording got a {type(m).__name__}, not a LidarScan/ImuSample")
+def _serialized(
+    messages: Iterable[object], ser: _Serializer
+) -> Iterator[tuple[int, str, int, bytes]]:
+    """``(seq, "lidar" | "imu", stamp ns, bytes)`` per message; anything else is refused."""
+    for seq, m in enumerate(messages):
+        if not isinstance(m, LidarScan | ImuSample):
+            raise OutputError(
+                f"write_recording got a {type(m).__name__}, not a LidarScan/ImuSample"
+            )
+        kind, t_ns, data = ser(m, seq)
+        yield seq, kind, t_ns, data
 
 
-def _write_bag(tmp: Path, messages: Iterable, topics: dict[str, str], accel_in_g: bool) -> None:
+def _write_bag(tmp: Path, messages: Iterable[object], topics: Topics, accel_in_g: bool) -> None:
     from rosbags.rosbag1 import Writer
 
     store = ros1_store()
-    ser = _ros1_serializer(accel_in_g)
     with Writer(tmp) as w:
         conns = {
             "lidar": w.add_connection(topics["lidar"], CUSTOM_MSG_TYPE, typestore=store),
             "imu": w.add_connection(topics["imu"], IMU_TYPE, typestore=store),
         }
-        for seq, m in enumerate(messages):
-            _check_message(m)
-            kind, t_ns, data = ser(m, seq)
+        for _, kind, t_ns, data in _serialized(messages, _ros1_serializer(accel_in_g)):
             w.write(conns[kind], t_ns, data)
 
 
-def _write_mcap(tmp: Path, messages: Iterable, topics: dict[str, str], accel_in_g: bool) -> None:
+def _write_mcap(tmp: Path, messages: Iterable[object], topics: Topics, accel_in_g: bool) -> None:
     from mcap.writer import CompressionType, Writer
 
     store = ros2_store()
-    ser = _ros2_serializer(accel_in_g)
     with tmp.open("wb") as fh:
         # No chunk compression (rosbag2's MCAP default): LiDAR floats barely compress, and
         # decompressing them would dominate reading
@@ -164,28 +189,23 @@ def _write_mcap(tmp: Path, messages: Iterable, topics: dict[str, str], accel_in_
             text, _ = store.generate_msgdef(msgtype, ros_version=2)
             sid = w.register_schema(name=msgtype, encoding="ros2msg", data=text.encode())
             chans[kind] = w.register_channel(topics[kind], message_encoding="cdr", schema_id=sid)
-        for seq, m in enumerate(messages):
-            _check_message(m)
-            kind, t_ns, data = ser(m, seq)
+        for seq, kind, t_ns, data in _serialized(messages, _ros2_serializer(accel_in_g)):
             w.add_message(chans[kind], log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
         w.finish()
 
 
 def _write_rosbag2(
-    folder: Path, messages: Iterable, topics: dict[str, str], accel_in_g: bool
+    folder: Path, messages: Iterable[object], topics: Topics, accel_in_g: bool
 ) -> None:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     store = ros2_store()
-    ser = _ros2_serializer(accel_in_g)
     with Writer(folder, version=8, storage_plugin=StoragePlugin.SQLITE3) as w:
         conns = {
             "lidar": w.add_connection(topics["lidar"], POINTCLOUD2_TYPE, typestore=store),
             "imu": w.add_connection(topics["imu"], IMU_TYPE, typestore=store),
         }
-        for seq, m in enumerate(messages):
-            _check_message(m)
-            kind, t_ns, data = ser(m, seq)
+        for _, kind, t_ns, data in _serialized(messages, _ros2_serializer(accel_in_g)):
             w.write(conns[kind], t_ns, data)
 
 
@@ -235,7 +255,7 @@ def _default_mode(path: Path) -> None:
 
 
 def _write_folder_atomic(
-    folder: Path, messages: Iterable, topics: dict[str, str], accel_in_g: bool
+    folder: Path, messages: Iterable[object], topics: Topics, accel_in_g: bool
 ) -> None:
     """Build the bag folder in a hidden temporary parent, then rename it into place."""
     folder.parent.mkdir(parents=True, exist_ok=True)

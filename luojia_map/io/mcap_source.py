@@ -30,7 +30,7 @@ _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
 _RECORD_HEAD = 9  # opcode byte + uint64 length
 
 
-@dataclass
+@dataclass(slots=True)  # one per message
 class _Msg:
     """A message inside a chunk; ``data`` is a zero-copy view of the chunk's bytes."""
 

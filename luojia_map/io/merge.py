@@ -10,6 +10,7 @@ window, not by the recording. What had to be dropped or could not be ordered is 
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -86,32 +87,27 @@ def in_time_order(items: Iterable[Message], counts: StreamCounts) -> Iterator[Me
     heap: list[tuple[float, int, Message]] = []
     newest = -math.inf
     emitted = -math.inf
-
-    def pop() -> Message:
-        nonlocal emitted
-        k, _, it = heapq.heappop(heap)
-        if k < emitted:  # the other sensor's clock is far ahead: keep, but say so
-            counts.late += 1
-        emitted = max(emitted, k)
-        counts.scans_out += isinstance(it, LidarScan)
-        return it
-
-    for seq, item in enumerate(items):
-        if isinstance(item, LidarScan):
-            key, stream = item.t0, "lidar"
-        else:
-            key, stream = item.t, "imu"
-        if key < last.get(stream, -math.inf):
-            counts.backwards += 1
-            continue
-        last[stream] = key
-        if stream == "lidar" and counts.first_lidar is None:
-            counts.first_lidar = key
-        elif stream == "imu" and counts.first_imu is None:
-            counts.first_imu = key
-        heapq.heappush(heap, (key, seq, item))
-        newest = max(newest, key)
-        while heap and newest - heap[0][0] > REORDER_WINDOW_S:
-            yield pop()
-    while heap:
-        yield pop()
+    # a None after the last item flushes the heap (one loop, so one place that emits)
+    for seq, item in enumerate(itertools.chain(items, (None,))):
+        if item is not None:
+            if isinstance(item, LidarScan):
+                key, stream = item.t0, "lidar"
+            else:
+                key, stream = item.t, "imu"
+            if key < last.get(stream, -math.inf):
+                counts.backwards += 1
+                continue
+            last[stream] = key
+            if stream == "lidar" and counts.first_lidar is None:
+                counts.first_lidar = key
+            elif stream == "imu" and counts.first_imu is None:
+                counts.first_imu = key
+            heapq.heappush(heap, (key, seq, item))
+            newest = max(newest, key)
+        while heap and (item is None or newest - heap[0][0] > REORDER_WINDOW_S):
+            k, _, out = heapq.heappop(heap)
+            if k < emitted:  # the other sensor's clock is far ahead: keep, but say so
+                counts.late += 1
+            emitted = max(emitted, k)
+            counts.scans_out += isinstance(out, LidarScan)
+            yield out

@@ -88,10 +88,13 @@ class Recording:
     # -- streaming -------------------------------------------------------------------------
 
     def _decoded(self, counts: StreamCounts) -> Iterator[Message]:
-        """Decoded items in file order (bad messages skipped and counted)."""
+        """Decoded items in file order, without bad messages and empty scans (counted)."""
         direct = self._src.scans()
         if direct is not None:
-            yield from direct
+            for scan in direct:
+                kept = self._kept(scan, counts)
+                if kept is not None:
+                    yield kept
             return
         topics = {self.lidar_topic} | ({self.imu_topic} if self.imu_topic else set())
         for raw in self._src.raw(topics):
@@ -100,6 +103,8 @@ class Recording:
             except DecodeError as exc:
                 counts.undecodable(f"{raw.topic}: {exc}")
                 continue
+            if isinstance(item, LidarScan):
+                item = self._kept(item, counts)
             if item is not None:
                 yield item
 
@@ -119,25 +124,24 @@ class Recording:
             raise DecodeError("scan stamp is not finite")
         return scan
 
-    def _kept(self, counts: StreamCounts) -> Iterator[Message]:
-        """Decoded items without the scans that are empty, or left empty by the filter."""
-        for item in self._decoded(counts):
-            if isinstance(item, LidarScan):
-                if item.num_points == 0:
-                    counts.empty += 1
-                    continue
-                if self.scan_filter is not None:
-                    item = self.scan_filter.apply(item)
-                    if item.num_points == 0:
-                        counts.filtered_empty += 1
-                        continue
-            yield item
+    def _kept(self, scan: LidarScan, counts: StreamCounts) -> LidarScan | None:
+        """``scan`` through the scan filter; None if it is empty or left empty (counted)."""
+        if scan.num_points == 0:
+            counts.empty += 1
+            return None
+        if self.scan_filter is None:
+            return scan
+        scan = self.scan_filter.apply(scan)
+        if scan.num_points == 0:
+            counts.filtered_empty += 1
+            return None
+        return scan
 
     def messages(self) -> Generator[Message, None, None]:
         """Scans and IMU samples merged in time order (LiDAR by ``t0``, IMU by ``t``)."""
         counts = StreamCounts()
         try:
-            yield from in_time_order(self._kept(counts), counts)
+            yield from in_time_order(self._decoded(counts), counts)
         except RecordingError:
             raise
         except (MemoryError, Exception) as exc:  # never let a reader library's error escape

@@ -45,7 +45,7 @@ class Connection:
     msgtype: str
 
 
-@dataclass
+@dataclass(slots=True)  # one per message
 class BagMessage:
     """A message record: its connection id, receive time and serialized bytes (a view)."""
 
@@ -292,24 +292,27 @@ class Ros1Bag:
 
 def _chunk_records(
     inner: bytes, complete: bool, pos: int, status: StreamStatus
-) -> Iterator[Connection | BagMessage]:
+) -> list[Connection | BagMessage]:
     """The records of the decompressed chunk at byte ``pos``, up to the first broken one.
 
     A broken record in a complete chunk is damage (a skipped chunk); in a chunk the file ends
-    inside it is just where the data stops.
+    inside it is just where the data stops. A list, not a generator: the messages are views
+    of the chunk already in memory, and one Python frame less per message is read faster.
     """
     mv = memoryview(inner)
     ipos = 0
+    out: list[Connection | BagMessage] = []
     while ipos < len(mv):
         try:
             op, h, data, ipos = _inner_record(mv, ipos)
         except BagFormatError as exc:
             if complete:
                 status.skip_chunk(f"chunk at byte {pos}: {exc}")
-            return
+            break
         item = _parsed(op, h, data, status)
         if item is not None:
-            yield item
+            out.append(item)
+    return out
 
 
 def _inner_record(mv: memoryview, ipos: int) -> tuple[int, Header, memoryview, int]:

@@ -30,7 +30,7 @@ class TopicInfo:
     kind: str | None  # "custom" | "cloud" | "imu" | None
 
 
-@dataclass
+@dataclass(slots=True)  # one per message
 class Raw:
     """One serialized message of a wanted topic, with its wire format (CDR or ROS1)."""
 

@@ -35,6 +35,7 @@ test-all: setup
 lint: setup
 	$(BIN)/ruff check luojia_map cli tests benchmarks
 	$(BIN)/ruff format --check luojia_map cli tests benchmarks
+	$(BIN)/clang-format --dry-run --Werror luojia_map/csrc/*.cpp luojia_map/csrc/*.hpp
 
 bench: setup
 	$(BIN)/python benchmarks/run_all.py

@@ -17,8 +17,6 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
-#include "flat_map.hpp"
-
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -27,6 +25,8 @@
 #include <limits>
 #include <utility>
 #include <vector>
+
+#include "flat_map.hpp"
 
 namespace py = pybind11;
 using luojia::FlatMap;
@@ -78,10 +78,9 @@ inline Vec3 rotate_by_rotvec(const Vec3& phi, const Vec3& q) {
 // IMU interval j (t_j ≤ t < t_{j+1}; before t_1 → 0, after the last start → the last) sees
 // R(t) = R_j Exp(ω_j τ), p(t) = p_j + v_j τ + ½ a_j τ², τ = t − t_j, and becomes
 // R_endᵀ (R(t) q + p(t) − p_end), q its position in the IMU frame.
-py::array_t<double> deskew(const Arr& points, const Arr& times, const Arr& seg_t,
-                           const Arr& seg_R, const Arr& seg_p, const Arr& seg_v,
-                           const Arr& seg_w, const Arr& seg_acc, const Arr& R_end,
-                           const Arr& p_end) {
+py::array_t<double> deskew(const Arr& points, const Arr& times, const Arr& seg_t, const Arr& seg_R,
+                           const Arr& seg_p, const Arr& seg_v, const Arr& seg_w, const Arr& seg_acc,
+                           const Arr& R_end, const Arr& p_end) {
     const py::ssize_t n = times.size();
     const py::ssize_t m = seg_t.size();
     const double* P = data_of(points, n, 3, "points");
@@ -177,7 +176,8 @@ inline M3 rodrigues(const double* phi, bool jacobian) {
 // mid-attitude; a gap interval holds the rate at zero world acceleration. P ← F P Fᵀ + Q_d.
 py::tuple propagate(const Arr& R0, const Arr& p0, const Arr& v0, const Arr& bg, const Arr& ba,
                     const Arr& g, const Arr& P0, const Arr& t, const Arr& gyro, const Arr& accel,
-                    const Arr& noise, const py::array_t<bool, py::array::c_style | py::array::forcecast>& gap) {
+                    const Arr& noise,
+                    const py::array_t<bool, py::array::c_style | py::array::forcecast>& gap) {
     constexpr int D = 18;
     const py::ssize_t m = t.size() - 1;
     if (m < 1) throw std::invalid_argument("propagate needs at least two knots");
@@ -225,7 +225,9 @@ py::tuple propagate(const Arr& R0, const Arr& p0, const Arr& v0, const Arr& bg, 
                     a[k] = -(Rm[k] * gv[0] + Rm[3 + k] * gv[1] + Rm[6 + k] * gv[2]);
             double acc[3];
             for (int k = 0; k < 3; ++k)
-                acc[k] = gp[j] ? 0.0 : Rm[3 * k] * a[0] + Rm[3 * k + 1] * a[1] + Rm[3 * k + 2] * a[2] + gv[k];
+                acc[k] =
+                    gp[j] ? 0.0
+                          : Rm[3 * k] * a[0] + Rm[3 * k + 1] * a[1] + Rm[3 * k + 2] * a[2] + gv[k];
             std::copy(R.begin(), R.end(), oR + 9 * j);
             for (int k = 0; k < 3; ++k) {
                 op[3 * j + k] = pv[k];
@@ -243,7 +245,9 @@ py::tuple propagate(const Arr& R0, const Arr& p0, const Arr& v0, const Arr& bg, 
             const M3 RS = mul3(R, S);
             std::fill(F.begin(), F.end(), 0.0);
             for (int i = 0; i < D; ++i) F[D * i + i] = 1.0;
-            auto block = [&](int r0, int c0, int r, int c) -> double& { return F[D * (r0 + r) + c0 + c]; };
+            auto block = [&](int r0, int c0, int r, int c) -> double& {
+                return F[D * (r0 + r) + c0 + c];
+            };
             for (int r = 0; r < 3; ++r) {
                 for (int c = 0; c < 3; ++c) {
                     const double dvdth = -RS[3 * r + c] * dt;
@@ -273,10 +277,10 @@ py::tuple propagate(const Arr& R0, const Arr& p0, const Arr& v0, const Arr& bg, 
             const double q[4] = {nz[0] * nz[0] * dt, nz[1] * nz[1] * dt, nz[2] * nz[2] * dt,
                                  nz[3] * nz[3] * dt};
             for (int k = 0; k < 3; ++k) {
-                P[D * k + k] += q[0];                  // gyro → δθ
-                P[D * (6 + k) + 6 + k] += q[1];        // accel → δv
-                P[D * (9 + k) + 9 + k] += q[2];        // gyro bias walk
-                P[D * (12 + k) + 12 + k] += q[3];      // accel bias walk
+                P[D * k + k] += q[0];              // gyro → δθ
+                P[D * (6 + k) + 6 + k] += q[1];    // accel → δv
+                P[D * (9 + k) + 9 + k] += q[2];    // gyro bias walk
+                P[D * (12 + k) + 12 + k] += q[3];  // accel bias walk
             }
             R = mul3(R, E);
         }
@@ -320,7 +324,8 @@ py::tuple voxel_centroids(const Arr& points, double voxel, const Arr& values, bo
     std::vector<py::ssize_t> order;
     {
         py::gil_scoped_release nogil;
-        FlatMap<int64_t> slot_of{static_cast<size_t>(n)};  // voxel key → its row in keys/sums/counts
+        FlatMap<int64_t> slot_of{
+            static_cast<size_t>(n)};  // voxel key → its row in keys/sums/counts
         keys.reserve(n);
         sums.reserve(4 * n);
         counts.reserve(n);
@@ -372,8 +377,8 @@ void eig_sym3(const double c[6], double n_out[3], double lam_out[3]) {
     const double c00 = c[0], c01 = c[1], c02 = c[2], c11 = c[3], c12 = c[4], c22 = c[5];
     const double q = (c00 + c11 + c22) / 3.0;
     const double p1 = c01 * c01 + c02 * c02 + c12 * c12;
-    const double p2 = (c00 - q) * (c00 - q) + (c11 - q) * (c11 - q) + (c22 - q) * (c22 - q) +
-                      2.0 * p1;
+    const double p2 =
+        (c00 - q) * (c00 - q) + (c11 - q) * (c11 - q) + (c22 - q) * (c22 - q) + 2.0 * p1;
     const double p = std::sqrt(std::max(p2 / 6.0, 1e-300));
     const double b00 = (c00 - q) / p, b11 = (c11 - q) / p, b22 = (c22 - q) / p;
     const double b01 = c01 / p, b02 = c02 / p, b12 = c12 / p;
@@ -390,7 +395,8 @@ void eig_sym3(const double c[6], double n_out[3], double lam_out[3]) {
     int best = 0;
     double best_n = -1.0;
     for (int k = 0; k < 3; ++k) {
-        const double v = cands[k].x * cands[k].x + cands[k].y * cands[k].y + cands[k].z * cands[k].z;
+        const double v =
+            cands[k].x * cands[k].x + cands[k].y * cands[k].y + cands[k].z * cands[k].z;
         if (v > best_n) {
             best_n = v;
             best = k;
@@ -489,7 +495,8 @@ py::tuple accumulate(const Arr& pts, const Arr& normals, const Arr& offsets, con
             const Vec3 p = {X[3 * i], X[3 * i + 1], X[3 * i + 2]};
             const Vec3 n = {Nn[3 * i], Nn[3 * i + 1], Nn[3 * i + 2]};
             const Vec3 q = matvec(Rm, p);
-            const double r = n.x * (q.x + tv[0]) + n.y * (q.y + tv[1]) + n.z * (q.z + tv[2]) + Dd[i];
+            const double r =
+                n.x * (q.x + tv[0]) + n.y * (q.y + tv[1]) + n.z * (q.z + tv[2]) + Dd[i];
             if (!(1.0 - 0.9 * std::abs(r) / S[i] > s_test)) continue;
             const Vec3 rtn = {Rm[0] * n.x + Rm[3] * n.y + Rm[6] * n.z,
                               Rm[1] * n.x + Rm[4] * n.y + Rm[7] * n.z,
@@ -515,16 +522,15 @@ py::tuple accumulate(const Arr& pts, const Arr& normals, const Arr& offsets, con
     return py::make_tuple(H, z, count, inliers);
 }
 
-
 // The points a scan registers (scan.preprocess): finite, 0 < r² in [blind², max_range²] with
 // r² = (x² + y²) + z² in float64, a Livox tag whose bits 4-5 are 00 or 01 (when asked), a
 // finite time; then every n-th of those. Returns float64 points, absolute times, intensity.
-py::tuple select_points(const py::array_t<float, py::array::c_style | py::array::forcecast>& pts,
-                        const py::array_t<float, py::array::c_style | py::array::forcecast>& offsets,
-                        const py::array_t<float, py::array::c_style | py::array::forcecast>& intensity,
-                        const py::array_t<uint8_t, py::array::c_style | py::array::forcecast>& tag,
-                        double t0, double blind, double max_range, bool drop_noise_tags,
-                        int64_t every_nth) {
+py::tuple select_points(
+    const py::array_t<float, py::array::c_style | py::array::forcecast>& pts,
+    const py::array_t<float, py::array::c_style | py::array::forcecast>& offsets,
+    const py::array_t<float, py::array::c_style | py::array::forcecast>& intensity,
+    const py::array_t<uint8_t, py::array::c_style | py::array::forcecast>& tag, double t0,
+    double blind, double max_range, bool drop_noise_tags, int64_t every_nth) {
     const py::ssize_t n = offsets.size();
     if (pts.size() != 3 * n || intensity.size() != n || tag.size() != n)
         throw std::invalid_argument("select_points: fields of different lengths");
@@ -627,7 +633,7 @@ py::tuple custom_points(const py::buffer& buf, py::ssize_t offset, py::ssize_t n
 // around the query's cell are visited until the k-th distance is below the distance to
 // everything not yet visited).
 class VoxelIndex {
-   public:
+public:
     explicit VoxelIndex(double voxel) : voxel_(voxel), side_(2.0 * voxel), table_(1024) {}
 
     // Insert world points under the thinning rule (voxel_map.VoxelMap.insert): among new
@@ -732,11 +738,13 @@ class VoxelIndex {
             for (uint32_t mask = cells_[c].mask; mask; mask &= mask - 1) {
                 const int s = __builtin_ctz(mask);
                 const int64_t key = (((ci << 1) | (s & 1)) << (2 * kBits)) |
-                                    (((cj << 1) | ((s >> 1) & 1)) << kBits) | ((cl << 1) | (s >> 2));
+                                    (((cj << 1) | ((s >> 1) & 1)) << kBits) |
+                                    ((cl << 1) | (s >> 2));
                 rows.push_back({key, int32_t(c), s});
             }
         }
-        std::sort(rows.begin(), rows.end(), [](const Row& a, const Row& b) { return a.key < b.key; });
+        std::sort(rows.begin(), rows.end(),
+                  [](const Row& a, const Row& b) { return a.key < b.key; });
         const py::ssize_t n = py::ssize_t(rows.size());
         py::array_t<int64_t> K(n);
         py::array_t<double> P({n, py::ssize_t(3)});
@@ -768,14 +776,15 @@ class VoxelIndex {
         double* OD = d2.mutable_data();
         {
             py::gil_scoped_release nogil;
-            for (py::ssize_t i = 0; i < m; ++i) query(Q + 3 * i, k, max_d2, OP + 3 * k * i, OD + k * i);
+            for (py::ssize_t i = 0; i < m; ++i)
+                query(Q + 3 * i, k, max_d2, OP + 3 * k * i, OD + k * i);
         }
         return py::make_tuple(pts, d2);
     }
 
     py::ssize_t size() const { return size_; }
 
-   private:
+private:
     struct Cell {
         int64_t key;
         uint32_t mask;
@@ -812,7 +821,8 @@ class VoxelIndex {
 
     void extend_bounds(int64_t ck) {  // the box of cell indices the ring search may stop at
         const int64_t a[3] = {(ck >> (2 * kBits)) & kMax, (ck >> kBits) & kMax, ck & kMax};
-        for (int d = 0; d < 3; ++d) lo_[d] = std::min(lo_[d], a[d]), hi_[d] = std::max(hi_[d], a[d]);
+        for (int d = 0; d < 3; ++d)
+            lo_[d] = std::min(lo_[d], a[d]), hi_[d] = std::max(hi_[d], a[d]);
     }
 
     int64_t live_cells() const { return int64_t(cells_.size()) - dead_; }
@@ -880,8 +890,8 @@ class VoxelIndex {
         }
     }
 
-    void visit(int64_t i, int64_t j, int64_t l, const double* q, int k, double max_d2,
-               double* bd, const double** bp, int& found) const {
+    void visit(int64_t i, int64_t j, int64_t l, const double* q, int k, double max_d2, double* bd,
+               const double** bp, int& found) const {
         if (i < 0 || j < 0 || l < 0 || i > kMax || j > kMax || l > kMax) return;
         // Skip a cell whose box is farther than the k-th best or than max_d2 (a row whose
         // k-th neighbour is beyond max_d2 is rejected whichever far points it gets).

@@ -1,4 +1,6 @@
-"""Rigid-body math shared by the estimator, the evaluation and the export transforms.
+"""Rigid-body math, the one SO(3) module: exp/log, Jacobian, quaternions, poses, Umeyama.
+
+Shared by the estimator, the evaluation and the export transforms.
 
 Rotations are 3×3 matrices; quaternions are (x, y, z, w) as in TUM files and ROS. Functions
 accept a single vector or a stack (..., 3) so per-point work stays vectorised.
@@ -67,17 +69,19 @@ def so3_log(R: np.ndarray) -> np.ndarray:
 
 
 def so3_right_jacobian(phi: np.ndarray) -> np.ndarray:
-    """Right Jacobian J_r(φ) of SO(3): Exp(φ + δ) ≈ Exp(φ) Exp(J_r(φ) δ)."""
+    """Right Jacobian J_r(φ) of SO(3), Exp(φ + δ) ≈ Exp(φ) Exp(J_r(φ) δ), for (..., 3) input.
+
+    J_r = I − (1 − cosθ)/θ² [φ]× + (θ − sinθ)/θ³ [φ]×², with the series of both coefficients
+    below θ = 1e-6 (the compiled propagation uses the same form).
+    """
     phi = np.asarray(phi, dtype=float)
-    theta = float(np.linalg.norm(phi))
+    theta = np.linalg.norm(phi, axis=-1)[..., None, None]
     K = skew(phi)
-    if theta < 1e-6:
-        return np.eye(3) - 0.5 * K + K @ K / 6.0
-    return (
-        np.eye(3)
-        - (1.0 - np.cos(theta)) / theta**2 * K
-        + (theta - np.sin(theta)) / theta**3 * (K @ K)
-    )
+    small = theta < 1e-6
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    b = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (safe - np.sin(safe)) / safe**3)
+    return np.eye(3) - a * K + b * (K @ K)
 
 
 def quat_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from luojia_map.geometry import so3_exp, so3_log
+from luojia_map.geometry import so3_exp, so3_log, so3_right_jacobian
 from luojia_map.lio.ieskf import (
     ImuNoise,
     iterated_update,
@@ -16,7 +16,7 @@ from luojia_map.lio.ieskf import (
 from luojia_map.lio.init import align_to_z, static_init
 from luojia_map.lio.matching import fit_planes, smallest_eigvec_sym3
 from luojia_map.lio.scan import preprocess, undistort
-from luojia_map.lio.state import DIM, NavState, boxminus, boxplus, right_jacobians
+from luojia_map.lio.state import DIM, NavState, boxminus, boxplus
 from luojia_map.lio.synthetic import AnalyticMotion
 from luojia_map.types import LidarScan
 
@@ -57,7 +57,7 @@ def test_right_jacobian_first_order() -> None:
     """Exp(φ + δ) ≈ Exp(φ) Exp(J_r(φ) δ) to second order in δ."""
     rng = np.random.default_rng(3)
     phi = rng.normal(size=(20, 3))
-    jr = right_jacobians(phi)
+    jr = so3_right_jacobian(phi)
     for k in range(20):
         d = rng.normal(size=3) * 1e-6
         lhs = so3_exp(phi[k] + d)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from luojia_map import native
-from luojia_map.geometry import skew, so3_exp
+from luojia_map.geometry import skew, so3_exp, so3_right_jacobian
 from luojia_map.lio.state import (
     BA,
     BG,
@@ -27,7 +27,6 @@ from luojia_map.lio.state import (
     NavState,
     boxminus,
     boxplus,
-    right_jacobians,
 )
 
 
@@ -100,7 +99,7 @@ def propagate(
     phi = w * dts[:, None]
     exps = so3_exp(phi)
     half = so3_exp(0.5 * phi)
-    jrs = right_jacobians(phi)
+    jrs = so3_right_jacobian(phi)
     # Attitudes at the interval starts: a chain of 3×3 products, the only sequential part.
     Rs = np.empty((m, 3, 3))
     R = x.R
@@ -253,7 +252,7 @@ def iterated_update(
             hth_used, htz, axes = remove_degenerate(hth, htz, count, degenerate_eig)
         d = _boxminus_n(x, x_prior, n)
         Jinv = np.eye(n)
-        Jinv[ROT, ROT] = right_jacobians(d[ROT])[0]
+        Jinv[ROT, ROT] = so3_right_jacobian(d[ROT])
         Pj = Jinv @ P_prior @ Jinv.T
         S = np.linalg.inv(Pj)
         S[:6, :6] += hth_used / r

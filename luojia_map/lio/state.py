@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from luojia_map.geometry import skew, so3_exp, so3_log
+from luojia_map.geometry import so3_exp, so3_log
 
 DIM = 18
 ROT, POS, VEL, BG, BA, GRAV = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12),
@@ -66,18 +66,6 @@ def boxminus(x: NavState, y: NavState) -> np.ndarray:
     out[BA] = x.ba - y.ba
     out[GRAV] = x.g - y.g
     return out
-
-
-def right_jacobians(phi: np.ndarray) -> np.ndarray:
-    """Stacked SO(3) right Jacobians J_r(φ) for (M, 3) rotation vectors (vectorised)."""
-    phi = np.asarray(phi, dtype=float).reshape(-1, 3)
-    theta = np.linalg.norm(phi, axis=1)[:, None, None]
-    K = skew(phi)
-    small = theta < 1e-6
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    b = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (safe - np.sin(safe)) / safe**3)
-    return np.eye(3) - a * K + b * (K @ K)
 
 
 def rotate_by_rotvec(phi: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -8,9 +8,8 @@ Two measurements on the simulator's lab (gentle flight, 20k-point MID-360 scans)
 2. **from ground truth**: the same scans transformed with the true poses, grid only, to get
    ms per scan and cell updates per second without the estimator around it.
 
-Both occupancy cores run (``core="numpy"``, the reference, and ``core="compiled"``, the C++
-core that releases the GIL), and the whole-pipeline A/B runs the grid inline and on the
-pipeline's background thread with each core.
+The whole-pipeline A/B runs the grid (its compiled ray caster releases the GIL) inline and
+on the pipeline's background thread.
 
 Times are wall clock (``perf_counter``) and CPU (``process_time``); the machine may be shared,
 so CPU time is the steadier figure. Usage: ``python benchmarks/bench_grid.py [duration_s]``.
@@ -23,16 +22,18 @@ import time
 
 import numpy as np
 
-from luojia_map.grid.occupancy import OccupancyGrid, TimedOccupancy, _grid_core
+from luojia_map.grid.exploration import TimedOccupancy, exploration_stats, get_occupancy_builder
+from luojia_map.grid.occupancy import OccupancyGrid
 from luojia_map.sim import simulate
+
+MAX_RANGE = 40.0  # m, the config's occupancy.max_range
 
 
 class TimedGrid(TimedOccupancy):
     """TimedOccupancy that also keeps each scan's wall time."""
 
     def __init__(self, grid: OccupancyGrid) -> None:
-        super().__init__(grid.resolution, core=grid.core_name)
-        self.grid = grid
+        super().__init__(grid)
         self.per_scan_ms: list[float] = []
 
     @property
@@ -49,15 +50,12 @@ class TimedGrid(TimedOccupancy):
         self.per_scan_ms.append(1e3 * (time.perf_counter() - w))
 
 
-CORES = ("numpy", "compiled") if _grid_core is not None else ("numpy",)
-
-
-def with_estimator(duration: float, resolution: float, core: str = "auto") -> dict:
+def with_estimator(duration: float, resolution: float) -> dict:
     from luojia_map.pipeline import run_odometry
 
     sim = simulate("lab", "gentle", duration, 0)
     msgs = list(sim.messages())  # simulate up front: its ray casting is not mapping time
-    timed = TimedGrid(OccupancyGrid(resolution, core=core))
+    timed = TimedGrid(OccupancyGrid(resolution, max_range=MAX_RANGE))
     w, c = time.perf_counter(), time.process_time()
     res = run_odometry(msgs, grid_builder=timed)
     wall, cpu = time.perf_counter() - w, time.process_time() - c
@@ -70,35 +68,26 @@ def with_estimator(duration: float, resolution: float, core: str = "auto") -> di
         "ratio_wall": timed.wall / (wall - timed.wall),
         "ratio_cpu": timed.cpu / (cpu - timed.cpu),
         "grid_ms_per_scan_median": float(np.median(timed.per_scan_ms)),
-        "stats": timed.grid.exploration_stats(res.report["duration_s"], wall),
+        "stats": exploration_stats(timed.grid, res.report["duration_s"], wall),
     }
 
 
 def pipeline_modes(duration: float, repeats: int = 3) -> dict[str, list[float]]:
     """Wall time of ``run_odometry`` with no grid, the grid inline, and the grid on the
-    pipeline's background thread (what ``luojia map`` does), for each core, interleaved,
-    ``repeats`` each."""
+    pipeline's background thread (what ``luojia map`` does), interleaved, ``repeats`` each."""
     from luojia_map.config import MapConfig
     from luojia_map.pipeline import BackgroundBuilder, run_odometry
 
     msgs = list(simulate("lab", "gentle", duration, 0).messages())
-    modes = ["none"] + [f"{where} {core}" for core in CORES for where in ("inline", "background")]
+    modes = ["none", "inline", "background"]
     walls: dict[str, list[float]] = {mode: [] for mode in modes}
     for _ in range(repeats):
         for mode, times in walls.items():
             cfg = MapConfig()
             builder = None
             if mode != "none":
-                where, core = mode.split()
-                c = cfg.occupancy  # as pipeline._occupancy_builder, with the core chosen
-                builder = TimedOccupancy(
-                    c.resolution,
-                    prob_hit=c.prob_hit,
-                    prob_miss=c.prob_miss,
-                    max_range=c.max_range,
-                    core=core,
-                )
-                if where == "background":
+                builder = get_occupancy_builder(cfg.occupancy)  # as luojia map builds it
+                if mode == "background":
                     builder = BackgroundBuilder(builder)
             w = time.perf_counter()
             run_odometry(msgs, cfg, grid_builder=builder)
@@ -108,10 +97,10 @@ def pipeline_modes(duration: float, repeats: int = 3) -> dict[str, list[float]]:
     return walls
 
 
-def from_ground_truth(duration: float, resolution: float, core: str = "auto") -> dict:
+def from_ground_truth(duration: float, resolution: float) -> dict:
     sim = simulate("lab", "gentle", duration, 0)
     scans = list(sim.world_scans())
-    timed = TimedGrid(OccupancyGrid(resolution, core=core))
+    timed = TimedGrid(OccupancyGrid(resolution, max_range=MAX_RANGE))
     for origin, pts in scans:
         timed.insert_scan(origin, pts)
     g = timed.grid
@@ -124,15 +113,15 @@ def from_ground_truth(duration: float, resolution: float, core: str = "auto") ->
         "cell_updates_per_s_cpu": g.num_updates / timed.cpu,
         "points_per_s_cpu": g.num_points / timed.cpu,
         "known_cells": g.num_known,
-        "stats": g.exploration_stats(duration, timed.cpu),
+        "stats": exploration_stats(g, duration, timed.cpu),
     }
 
 
 def main(argv: list[str]) -> int:
     duration = float(argv[0]) if argv else 20.0
-    for res, core in ((r, c) for r in (0.1, 0.2) for c in CORES):
-        gt = from_ground_truth(duration, res, core)
-        print(f"-- ground-truth poses, lab gentle {duration:g} s, resolution {res} m, {core} core")
+    for res in (0.1, 0.2):
+        gt = from_ground_truth(duration, res)
+        print(f"-- ground-truth poses, lab gentle {duration:g} s, resolution {res} m")
         print(
             f"scans {gt['scans']}, {gt['points_per_scan']:.0f} points/scan: "
             f"{gt['ms_per_scan_cpu']:.1f} ms/scan CPU ({gt['ms_per_scan_wall']:.1f} wall, "
@@ -146,24 +135,17 @@ def main(argv: list[str]) -> int:
             f"({' × '.join(f'{v:.2f}' for v in s['bbox_size_m'])} m), "
             f"occupied {s['occupied_cells']}, free {s['free_cells']}"
         )
-    for core in CORES:
-        try:
-            est = with_estimator(duration, 0.1, core)
-        except ImportError as exc:
-            print(f"-- with the estimator: skipped ({exc})")
-            return 0
-        print(
-            f"-- with the estimator (run_odometry), lab gentle {duration:g} s, 0.1 m, {core} core"
-        )
-        print(
-            f"scans {est['scans']}: mapping {est['mapping_wall_s']:.2f} s wall / "
-            f"{est['mapping_cpu_s']:.2f} s CPU, occupancy {est['grid_wall_s']:.2f} s wall / "
-            f"{est['grid_cpu_s']:.2f} s CPU (median {est['grid_ms_per_scan_median']:.1f} ms/scan)"
-        )
-        print(
-            f"occupancy adds {100 * est['ratio_wall']:.1f} % (wall) / "
-            f"{100 * est['ratio_cpu']:.1f} % (CPU) to the mapping time (target <= 50 %)"
-        )
+    est = with_estimator(duration, 0.1)
+    print(f"-- with the estimator (run_odometry), lab gentle {duration:g} s, 0.1 m")
+    print(
+        f"scans {est['scans']}: mapping {est['mapping_wall_s']:.2f} s wall / "
+        f"{est['mapping_cpu_s']:.2f} s CPU, occupancy {est['grid_wall_s']:.2f} s wall / "
+        f"{est['grid_cpu_s']:.2f} s CPU (median {est['grid_ms_per_scan_median']:.1f} ms/scan)"
+    )
+    print(
+        f"occupancy adds {100 * est['ratio_wall']:.1f} % (wall) / "
+        f"{100 * est['ratio_cpu']:.1f} % (CPU) to the mapping time (target <= 50 %)"
+    )
     walls = pipeline_modes(duration)
     base = float(np.median(walls["none"]))
     print(f"-- whole run_odometry wall, median of {len(walls['none'])} interleaved repeats")

@@ -9,7 +9,6 @@ of path), the unaligned end-point error as % of path, scans/s, real-time
 factor and peak memory, with --kiss the ratios to KISS-ICP; then, per sequence, the
 estimator's per-stage medians (ms per scan, p95 of the total), the occupancy grid's time on
 its thread and what is left of the wall time per scan (reading, decoding, output files).
-``LUOJIA_KERNELS=numpy`` in the environment measures the numpy references instead.
 
     .venv/bin/python benchmarks/bench_map.py --duration 30 [--scenes lab corridor]
         [--profiles gentle aggressive] [--set map.voxel=0.3] [--kiss] [--repeats 3]

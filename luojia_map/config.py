@@ -110,12 +110,12 @@ class MapSectionConfig:
     # the observation nearest the voxel centre (FAST-LIO2). "mean" averages range noise away.
     mean_cap: int = 100  # observations after which the mean becomes an exponential average
     window_side: float = 200.0  # m; cube around the sensor that is searched (cube_len)
-    # The next four tune the numpy k-d trees, used only without the compiled core (whose
-    # voxel-cell index needs no rebuilds; report.json "kernels" says which ran).
-    rebuild_fraction: float = 0.1  # main k-d tree rebuilt when new points exceed this share
-    min_rebuild: int = 500  # ... or this many (the small "recent" tree stays cheap to query)
-    single_tree_max: int = 15000  # up to this many map points: one tree, rebuilt every scan
-    workers: int = 1  # threads for k-NN queries (-1: all cores)
+
+
+#: Keys earlier versions wrote into every ``config.toml`` and that no longer do anything (the
+#: k-d tree knobs of the numpy map: the compiled index is never rebuilt). An old file that
+#: holds them still loads; each one read is named in :attr:`MapConfig.warnings`.
+RETIRED_KEYS = ("map.rebuild_fraction", "map.min_rebuild", "map.single_tree_max", "map.workers")
 
 
 @dataclass
@@ -153,9 +153,12 @@ class MapConfig:
     lidar_only: LidarOnlyConfig = field(default_factory=LidarOnlyConfig)
     occupancy: OccupancyConfig = field(default_factory=OccupancyConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    #: What loading the configuration has to tell the run (retired keys it ignored);
+    #: ``luojia map`` puts these in report.json's ``warnings``. Not a setting: not written.
+    warnings: list[str] = field(default_factory=list, compare=False, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        return {name: dataclasses.asdict(getattr(self, name)) for name in _section_names()}
 
     def to_toml(self) -> str:
         """The effective configuration as TOML (every parameter)."""
@@ -179,10 +182,13 @@ class MapConfig:
 
     def with_overrides(self, overrides: dict[str, Any]) -> MapConfig:
         """A copy with values replaced; keys nested (``{"map": {"voxel": .3}}``) or dotted."""
-        out = dataclasses.replace(self)
+        out = dataclasses.replace(self, warnings=list(self.warnings))
         for name in _section_names():
             setattr(out, name, dataclasses.replace(getattr(self, name)))
         for key, value in _flatten(overrides):
+            if key in RETIRED_KEYS:
+                out.warnings.append(_retired_note(key))
+                continue
             parts = key.split(".")
             if len(parts) != 2 or parts[0] not in _section_names():
                 raise ConfigError(f"unknown config key {key!r}")
@@ -231,7 +237,14 @@ class MapConfig:
 
 
 def _section_names() -> list[str]:
-    return [f.name for f in dataclasses.fields(MapConfig)]
+    return [f.name for f in dataclasses.fields(MapConfig) if f.name != "warnings"]
+
+
+def _retired_note(key: str) -> str:
+    return (
+        f"config key {key!r} is retired and was ignored (it tuned the numpy map's k-d trees; "
+        "the compiled map index needs no tuning): remove it from the config file"
+    )
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:

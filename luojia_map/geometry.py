@@ -15,15 +15,6 @@ import numpy as np
 _EPS = 1e-10
 
 
-def sum_sq_rows(a: np.ndarray) -> np.ndarray:
-    """Squared norms of (N, 3) rows, summed in the fixed order (x² + y²) + z², in a's dtype.
-
-    Not ``einsum``: its order of the three terms depends on numpy's SIMD build, and the
-    compiled kernels, which repeat the numpy references' arithmetic, must get the same bits.
-    """
-    return (a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]) + a[:, 2] * a[:, 2]
-
-
 def skew(v: np.ndarray) -> np.ndarray:
     """The cross-product matrix [v]× (stacked for (..., 3) input)."""
     v = np.asarray(v, dtype=float)

@@ -1,57 +1,48 @@
-"""The compiled per-point kernels (``luojia_map._core``, built by ``make setup``), if present.
+"""Load the compiled core (required), or fail at import saying how to build it.
 
-Every kernel has a numpy reference next to its caller; :func:`kernels` returns the compiled
-module or ``None``, and the callers take the numpy path on ``None``. The tests run both paths
-on the same data, and :func:`numpy_only` (or ``LUOJIA_KERNELS=numpy``) forces numpy.
+Every per-point kernel runs in two C++17 modules built by ``make setup`` or ``pip install .``
+(``setup.py``): ``luojia_map._core`` (decoding, filters, propagation, deskew, the map index,
+the plane fits) and ``luojia_map._grid_core`` (the occupancy ray caster). There is no slower
+fallback to choose at run time: the numpy references of the kernels live in the tests
+(``tests/reference``), as oracles the compiled kernels are compared with.
 """
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterator
-from contextlib import contextmanager
 from types import ModuleType
 
-try:
-    from luojia_map import _core as _compiled
-except ImportError:  # a source checkout without the build: numpy serves, more slowly
-    _compiled = None
+#: What a user without the build is told to run.
+BUILD_HINT = "run `make setup` in the source checkout (or `pip install .` there) to build it"
 
-#: ``LUOJIA_KERNELS=numpy`` in the environment runs the numpy references (to compare, or to
-#: rule the compiled core out when chasing a bug).
-_forced_numpy = os.environ.get("LUOJIA_KERNELS", "").strip().lower() == "numpy"
-
-
-def kernels() -> ModuleType | None:
-    """The compiled module, or None when it is not built or numpy is forced."""
-    return None if _forced_numpy else _compiled
+#: Kernels each module must have: a build from an older checkout that lacks one is stale.
+_KERNELS = {
+    "luojia_map._core": (
+        "accumulate", "custom_points", "deskew", "fit_planes", "propagate", "select_points",
+        "voxel_centroids", "VoxelIndex",
+    ),
+    "luojia_map._grid_core": ("apply_scan", "cast_points"),
+}  # fmt: skip
 
 
-def name() -> str:
-    """Which kernels run: "compiled" or "numpy" (recorded in report.json)."""
-    return "numpy" if kernels() is None else "compiled"
+def _load(name: str) -> ModuleType:
+    import importlib
 
-
-@contextmanager
-def numpy_only() -> Iterator[None]:
-    """Run the numpy references inside this block (process-wide; not thread-safe)."""
-    global _forced_numpy
-    before, _forced_numpy = _forced_numpy, True
     try:
-        yield
-    finally:
-        _forced_numpy = before
+        module = importlib.import_module(name)
+    except ImportError as exc:
+        raise ImportError(
+            f"luojia-map's compiled core ({name}) is not built: {BUILD_HINT}"
+        ) from exc
+    missing = [k for k in _KERNELS[name] if not hasattr(module, k)]
+    if missing:
+        raise ImportError(
+            f"luojia-map's compiled core ({name}) is a stale build without "
+            f"{', '.join(missing)}: {BUILD_HINT}"
+        )
+    return module
 
 
-@contextmanager
-def using(kernels: str) -> Iterator[None]:
-    """Run the block with the given kernels, "compiled" or "numpy" (tests run both)."""
-    if kernels not in ("compiled", "numpy"):
-        raise ValueError(f"kernels must be 'compiled' or 'numpy', not {kernels!r}")
-    if kernels == "compiled" and _compiled is None:
-        raise ImportError("the compiled core (luojia_map._core) is not built: make setup")
-    if kernels == "numpy":
-        with numpy_only():
-            yield
-    else:
-        yield
+#: The LiDAR-inertial kernels (``csrc/core.cpp``).
+core = _load("luojia_map._core")
+#: The occupancy ray caster (``csrc/grid_core.cpp``).
+grid_core = _load("luojia_map._grid_core")

@@ -20,7 +20,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from luojia_map import native
 from luojia_map.config import MapConfig
 from luojia_map.errors import Interrupted, OutputError, RecordingError
 from luojia_map.geometry import matrix_to_quat
@@ -170,12 +169,7 @@ def run_odometry(
     map_pts, map_int = odo.map.all_points()
     duration = (stamps[-1] - first_t0[0]) if n and first_t0 else 0.0
     rec_warn = list(getattr(recording, "warnings", []) or [])
-    if native.name() == "numpy":
-        pre_warnings.append(
-            "the compiled core (luojia_map._core) is not built: numpy kernels ran, about "
-            "twice as slow; `make setup` builds it"
-        )
-    warnings = pre_warnings + rec_warn + odo.warnings
+    warnings = cfg.warnings + pre_warnings + rec_warn + odo.warnings
     report = {
         "scans": n,
         "duration_s": duration,
@@ -187,7 +181,7 @@ def run_odometry(
         "timings_ms": _timing_summary(per_scan),
         "degeneracy": _degeneracy_summary(eigs, cfg.estimator.degenerate_eig, odo.degenerate_axis),
         "lidar_only": odo.lidar_only,
-        "kernels": native.name(),
+        "kernels": "compiled",  # the only kernels there are (luojia_map.native)
         "interrupted": interrupted,
         "warnings": warnings,
         "counts": odo.counts,
@@ -403,12 +397,9 @@ class BackgroundBuilder:
 def _occupancy_builder(cfg: MapConfig) -> Any:
     if not cfg.occupancy.enabled:
         return None
-    from luojia_map.grid import TimedOccupancy
+    from luojia_map.grid import get_occupancy_builder
 
-    c = cfg.occupancy
-    return TimedOccupancy(
-        c.resolution, prob_hit=c.prob_hit, prob_miss=c.prob_miss, max_range=c.max_range
-    )
+    return get_occupancy_builder(cfg.occupancy)
 
 
 def _write_outputs(

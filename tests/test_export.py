@@ -15,6 +15,7 @@ from luojia_map.export.clouds import write_las, write_pcd, write_ply
 from luojia_map.export.slices import PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN
 from luojia_map.geometry import so3_exp
 from luojia_map.grid.dense import FREE, OCCUPIED, UNKNOWN, DenseGrid
+from luojia_map.grid.exploration import exploration_stats
 from luojia_map.grid.load import load_cloud, load_grid
 from luojia_map.grid.occupancy import OccupancyGrid
 from luojia_map.grid.octomap import read_bt, write_bt
@@ -328,9 +329,9 @@ def test_real_vlp16_scan_to_grid_and_las(tmp_path: Path) -> None:
 
     pts, inten = load_cloud(files[0])
     assert len(pts) > 10000 and inten is not None and inten.max() > 0
-    g = OccupancyGrid(0.1)
+    g = OccupancyGrid(0.1, max_range=40.0)
     g.insert_scan(np.zeros(3), pts)  # points are in the sensor frame
-    stats = g.exploration_stats(0.1, 1.0)
+    stats = exploration_stats(g, 0.1, 1.0)
     assert stats["free_cells"] > stats["occupied_cells"] > 1000
     bt = write_bt(g, tmp_path / "vlp.bt")
     tree = pyoctomap.OcTree(0.1)

@@ -1,8 +1,9 @@
-"""The compiled occupancy core against the numpy reference: the same cells, bit for bit.
+"""The compiled occupancy caster against the numpy reference (tests/reference/occupancy.py).
 
-Both cores must agree exactly (same known cells, same float32 log-odds, same block slots and
-counters) after any sequence of scans, since the compiled one only moves the reference's
-arithmetic into C++ to run it without the GIL.
+Both integrate the same scans into the same OctoMap model; they may round the float32 ray
+samples differently (the compiler may fuse the multiply-adds), which can put a sample that
+lies within rounding of a cell face into the neighbouring cell. :func:`assert_close` holds
+them to that: the same counters, and all but a stated sliver of cells the same.
 """
 
 from __future__ import annotations
@@ -10,49 +11,47 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import luojia_map.grid.occupancy as occ
-from luojia_map.grid.occupancy import OccupancyGrid
+from luojia_map.grid.occupancy import OccupancyGrid, pack_keys
 
-pytest.importorskip("luojia_map.grid._grid_core")
-if occ._grid_core is None:
-    pytest.skip("luojia_map.grid._grid_core is an old build", allow_module_level=True)
+from reference.occupancy import ReferenceGrid
+
+#: Share of cells allowed to differ. A float32 sample's rounding (≤ 1e-5 cell, 100 cells from
+#: the box corner) changes its cell only when it lies that close to a face, and the cell set
+#: only when no other sample covers that cell: far below 1e-4 of the cells. (Measured: none
+#: differ on x86-64, where this build fuses no multiply-adds.)
+CELL_SHARE = 1e-4
 
 
 def _grids(resolution: float, **kwargs: object) -> list[OccupancyGrid]:
     return [
-        OccupancyGrid(resolution, core="numpy", **kwargs),  # type: ignore[arg-type]
-        OccupancyGrid(resolution, core="compiled", **kwargs),  # type: ignore[arg-type]
+        ReferenceGrid(resolution, **kwargs),  # type: ignore[arg-type]
+        OccupancyGrid(resolution, **kwargs),  # type: ignore[arg-type]
     ]
 
 
-def assert_same(ref: OccupancyGrid, got: OccupancyGrid) -> None:
-    assert (ref.num_scans, ref.num_points, ref.num_updates) == (
-        got.num_scans,
-        got.num_points,
-        got.num_updates,
-    )
-    n = ref._nblocks
-    assert got._nblocks == n
-    np.testing.assert_array_equal(got._slot_bkey[:n], ref._slot_bkey[:n])  # same slot order
+def assert_close(ref: OccupancyGrid, got: OccupancyGrid) -> None:
+    """Same scans and points counted; known cells and their log-odds within CELL_SHARE."""
+    # Which returns are finite and which scans count is exact: no rounding involved.
+    assert (ref.num_scans, ref.num_points) == (got.num_scans, got.num_points)
+    # One update per cell per scan: the counts differ only by the cells that differ.
+    assert abs(ref.num_updates - got.num_updates) <= CELL_SHARE * ref.num_updates
     k_ref, l_ref = ref.known()
     k_got, l_got = got.known()
-    np.testing.assert_array_equal(k_got, k_ref)
-    np.testing.assert_array_equal(l_got.view(np.int32), l_ref.view(np.int32))  # bit for bit
+    p_ref, p_got = pack_keys(k_ref), pack_keys(k_got)
+    only = len(np.setxor1d(p_ref, p_got))
+    assert only <= CELL_SHARE * len(p_ref), f"{only} of {len(p_ref)} known cells differ"
+    common, i_ref, i_got = np.intersect1d(p_ref, p_got, return_indices=True)
+    # float32 log-odds are sums of the same l_hit / l_miss steps: equal unless a scan's
+    # update differed, which moves a cell by at least |l_miss| = 0.405
+    differ = int(np.sum(l_ref[i_ref] != l_got[i_got]))
+    assert differ <= CELL_SHARE * len(common), f"{differ} of {len(common)} log-odds differ"
 
 
 def _insert_all(grids: list[OccupancyGrid], origin: np.ndarray, pts: np.ndarray) -> None:
     for g in grids:
         g.insert_scan(origin, pts)
     for g in grids[1:]:
-        assert_same(grids[0], g)
-
-
-def test_cores_are_named() -> None:
-    assert OccupancyGrid(core="numpy").core_name == "numpy"
-    assert OccupancyGrid(core="compiled").core_name == "compiled"
-    assert OccupancyGrid().core_name == "compiled"
-    with pytest.raises(ValueError, match="core"):
-        OccupancyGrid(core="fortran")
+        assert_close(grids[0], g)
 
 
 @pytest.mark.parametrize("resolution", [0.1, 0.25])
@@ -86,7 +85,7 @@ def test_dense_and_thinned_scans_match() -> None:
 
 
 def test_edge_cases_match() -> None:
-    grids = _grids(0.1)
+    grids = _grids(0.1, max_range=40.0)
     o = np.array([0.05, 0.05, 0.05])
     _insert_all(grids, o, np.zeros((0, 3)))  # empty: not counted
     _insert_all(grids, o, np.full((4, 3), np.nan))  # nothing finite: not counted
@@ -100,7 +99,7 @@ def test_edge_cases_match() -> None:
         with pytest.raises(ValueError, match="cannot be keyed"):
             g.insert_scan(np.array([3300.0, 0.0, 0.0]), np.array([[3270.0, 0.0, 0.0]]))
     for g in grids[1:]:
-        assert_same(grids[0], g)
+        assert_close(grids[0], g)
 
 
 def test_simulated_lab_scans_match() -> None:
@@ -108,7 +107,7 @@ def test_simulated_lab_scans_match() -> None:
     from luojia_map.sim import simulate
 
     sim = simulate("lab", "gentle", 0.8, 0)
-    grids = _grids(0.1)
+    grids = _grids(0.1, max_range=40.0)
     coarse = _grids(0.2, max_range=3.0)  # many truncated rays
     n = 0
     for origin, pts in sim.world_scans():
@@ -127,7 +126,7 @@ def test_compiled_core_releases_the_gil() -> None:
     rng = np.random.default_rng(0)
     d = rng.normal(size=(50000, 3))
     pts = d / np.linalg.norm(d, axis=1)[:, None] * 4.0
-    g = OccupancyGrid(0.05, core="compiled", free_ray_voxel=0.05, ray_step=0.02, max_range=None)
+    g = OccupancyGrid(0.05, free_ray_voxel=0.05, ray_step=0.02, max_range=None)
     ticks = 0
     done = threading.Event()
 

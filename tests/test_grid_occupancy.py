@@ -59,7 +59,7 @@ def test_max_range_truncates_rays_without_a_hit() -> None:
     g.insert_scan(np.array([0.05, 0.05, 0.05]), np.array([[5.05, 0.05, 0.05]]))
     st = g.occupancy_of(np.array([[0.55, 0.05, 0.05], [0.95, 0.05, 0.05], [5.05, 0.05, 0.05]]))
     assert st.tolist() == [FREE, FREE, UNKNOWN]
-    assert g.exploration_stats(1, 1)["occupied_cells"] == 0
+    assert (g.known()[1] < 0).all()  # only free cells
 
 
 def test_box_room_free_inside_occupied_on_walls() -> None:
@@ -108,43 +108,6 @@ def test_agrees_with_liboctomap_insert_point_cloud() -> None:
     assert (theirs == ours).mean() >= 0.995
 
 
-def test_exploration_stats_definitions() -> None:
-    g = OccupancyGrid(0.1)
-    g.insert_occupied(np.array([[0.05, 0.05, 0.05], [0.95, 0.05, 0.05]]))
-    g.insert_scan(np.array([0.05, 0.05, 0.05]), np.array([[0.55, 0.05, 0.05]]))
-    s = g.exploration_stats(flight_time_s=2.0, build_time_s=0.5)
-    assert s["occupied_cells"] == 3 and s["free_cells"] == 4  # 0.15 .. 0.45 along x
-    assert s["explored_volume_m3"] == pytest.approx(7 * 1e-3)
-    assert s["efficiency_flight_m3_per_s"] == pytest.approx(7e-3 / 2.0)
-    assert s["flight_time_s"] == 2.0 and s["processing_time_s"] == 0.5
-    assert np.isnan(g.exploration_stats(0.0, 0.0)["efficiency_build_m3_per_s"])
-    # the paper's Table 2 arithmetic: 6.28 × 4.74 × 3 m³ built in 1.0053 s is 88.83 m³/s
-    assert 6.28 * 4.74 * 3 / 1.0053 == pytest.approx(88.83, abs=0.01)
-
-
-def test_site_box_of_a_rotated_room() -> None:
-    """The bbox is the room's own box, whatever the heading of the map frame."""
-    rng = np.random.default_rng(7)
-    size = np.array([6.28, 4.74, 3.0])
-    u = rng.uniform(0, 1, size=(60000, 3)) * size
-    face = rng.integers(0, 6, len(u))  # put every point on one of the six walls
-    axis, side = face // 2, face % 2
-    u[np.arange(len(u)), axis] = side * size[axis]
-    # range noise: 3 % of the returns land 6 cm behind their wall
-    out = rng.random(len(u)) < 0.03
-    u[out, axis[out]] += np.where(side[out] == 1, 0.06, -0.06)
-    yaw = np.deg2rad(30.0)
-    R = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
-    g = OccupancyGrid(0.05)
-    g.insert_occupied((u - size / 2) @ R.T + [0.3, -0.2, 1.0])
-    s = g.exploration_stats(flight_time_s=20.0, build_time_s=1.0053)
-    assert s["bbox_yaw_deg"] == pytest.approx(30.0, abs=1.0)
-    assert np.allclose(sorted(s["bbox_size_m"][:2]), [4.74, 6.28], atol=0.05)
-    assert s["bbox_size_m"][2] == pytest.approx(3.0, abs=0.05)
-    assert s["bbox_volume_m3"] == pytest.approx(89.30, rel=0.03)
-    assert s["efficiency_build_m3_per_s"] == pytest.approx(88.83, rel=0.03)
-
-
 def test_to_dense_is_key_aligned_and_bare_cloud_has_no_free() -> None:
     g = OccupancyGrid(0.2)
     pts = np.array([[-0.3, 0.1, 0.5], [0.9, -0.5, 0.1]])
@@ -154,4 +117,4 @@ def test_to_dense_is_key_aligned_and_bare_cloud_has_no_free() -> None:
     assert d.occupied.sum() == 2 and (d.states == FREE).sum() == 0
     assert d.states[tuple(d.index_of(pts[0]))] == OCCUPIED
     with pytest.raises(ValueError, match="empty"):
-        OccupancyGrid().to_dense()
+        OccupancyGrid(0.1).to_dense()

@@ -82,10 +82,11 @@ def test_pipeline_hook_with_estimated_poses() -> None:
     is that such cells are rare (≤ 0.05 % of the free cells), not absent as with true poses.
     """
     pipeline = pytest.importorskip("luojia_map.pipeline")
-    from luojia_map.grid.occupancy import TimedOccupancy
+    from luojia_map.config import OccupancyConfig
+    from luojia_map.grid.exploration import get_occupancy_builder
 
     sim = sim_mod.simulate("lab", "gentle", 4.0, 0)
-    builder = TimedOccupancy(RES)
+    builder = get_occupancy_builder(OccupancyConfig(resolution=RES))
     res = pipeline.run_odometry(sim.messages(), grid_builder=builder)
     assert builder.grid.num_scans == res.report["scans"] >= 30
     keys, lo = builder.grid.known()

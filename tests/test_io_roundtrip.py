@@ -10,12 +10,13 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 
-from luojia_map import native
 from luojia_map.io import ScanFilter, open_recording, write_recording
 from luojia_map.io.codec import decode_cloud, decode_custom, decode_imu, encode_custom_ros1
 from luojia_map.io.msgdefs import ros1_store, ros2_store
 from luojia_map.io.testing import synthetic_messages
 from luojia_map.types import STANDARD_GRAVITY, ImuSample, LidarScan
+
+from reference.core import use_reference_core
 
 
 def _split(msgs):
@@ -78,12 +79,15 @@ def test_zero_points_are_missing_returns(tmp_path: Path) -> None:
             np.testing.assert_array_equal(b.line, a.line[nz])
 
 
-@pytest.mark.parametrize("kernels", ["compiled", "numpy"])
-def test_custom_msg_matches_rosbags_serializers(kernels: str) -> None:
+@pytest.mark.parametrize("kernels", ["compiled", "reference"])
+def test_custom_msg_matches_rosbags_serializers(
+    kernels: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Our ROS1 bytes equal rosbags'; our CDR decoder reads rosbags' CDR (20-byte stride, both
-    byte orders); the compiled decoder and the numpy one drop the same non-returns."""
-    if kernels == "compiled" and native.kernels() is None:
-        pytest.skip("the compiled core is not built")
+    byte orders); the compiled decoder and its numpy reference drop the same non-returns and
+    decode the same values, exactly (they copy fields; only the offsets are scaled)."""
+    if kernels == "reference":
+        use_reference_core(monkeypatch)
     src = synthetic_messages(0.1, 40, zero_fraction=0.2, seed=5)
     scan = next(m for m in src if isinstance(m, LidarScan))
     scan.points[3] = (np.nan, 1.0, 2.0)  # a NaN return and an overflowing one
@@ -130,8 +134,7 @@ def test_custom_msg_matches_rosbags_serializers(kernels: str) -> None:
             assert encode_custom_ros1(scan) == theirs
         else:
             theirs = bytes(store.serialize_cdr(msg, pkg + "CustomMsg", little_endian=little))
-        with native.using(kernels):
-            got = decode_custom(theirs, cdr=not ros1)
+        got = decode_custom(theirs, cdr=not ros1)
         np.testing.assert_array_equal(got.points, scan.points[valid])
         np.testing.assert_array_equal(got.tag, scan.tag[valid])
         np.testing.assert_array_equal(got.line, scan.line[valid])

@@ -14,10 +14,10 @@ from luojia_map.lio.ieskf import (
     state_gain,
 )
 from luojia_map.lio.init import align_to_z, static_init
-from luojia_map.lio.matching import fit_planes, smallest_eigvec_sym3
 from luojia_map.lio.scan import preprocess, undistort
 from luojia_map.lio.state import DIM, NavState, boxminus, boxplus
 from luojia_map.lio.synthetic import AnalyticMotion
+from luojia_map.native import core
 from luojia_map.types import LidarScan
 
 
@@ -191,27 +191,22 @@ def test_preprocess_filters_blind_noise_and_nan() -> None:
 
 
 def test_closed_form_plane_normals() -> None:
+    """The compiled plane fit on points exactly on known planes gives them back, also for a
+    plane through the world origin (where FAST-LIO2's A·n = −1 would be singular)."""
     rng = np.random.default_rng(8)
     n_true = rng.normal(size=(500, 3))
     n_true /= np.linalg.norm(n_true, axis=1)[:, None]
     d_true = rng.uniform(-5, 5, 500)
-    # 5 points per plane; one plane passes through the origin (A·n = −1 would fail)
     d_true[0] = 0.0
-    base = rng.normal(size=(500, 5, 3))
-    nb = (
-        base
-        - (np.einsum("mki,mi->mk", base, n_true) + d_true[:, None])[..., None] * n_true[:, None]
-    )
-    n, d, dev = fit_planes(nb)
+    base = rng.normal(size=(500, 5, 3))  # 5 points per plane
+    off = np.einsum("mki,mi->mk", base, n_true) + d_true[:, None]
+    nb = base - off[..., None] * n_true[:, None]
+    idx, n, d, dev = core.fit_planes(nb, np.zeros((500, 5)), 1.0, 1.0, 0.0)
+    assert np.array_equal(idx, np.arange(500))  # every plane passes the tests
     sign = np.sign(np.einsum("mi,mi->m", n, n_true))
     assert np.max(np.abs(n * sign[:, None] - n_true)) < 1e-6
     assert np.max(np.abs(d * sign - d_true)) < 1e-6
     assert np.max(dev) < 1e-6
-    C = rng.normal(size=(300, 3, 3))
-    C = C @ C.transpose(0, 2, 1)
-    v = smallest_eigvec_sym3(C)
-    _w, V = np.linalg.eigh(C)
-    assert np.min(np.abs(np.einsum("mi,mi->m", v, V[:, :, 0]))) > 1 - 1e-6
 
 
 def test_static_init_gravity_bias_and_units() -> None:

@@ -1,19 +1,18 @@
-"""The thinned voxel map: one point per voxel (nearest the centre), exact k-NN, a moving window."""
+"""The thinned voxel map: one point per voxel, exact k-NN, a moving window, its factory."""
 
 from __future__ import annotations
 
 import numpy as np
 import open3d as o3d
-import pytest
 
-from luojia_map import native
+from luojia_map.config import MapConfig
 from luojia_map.export.clouds import write_ply
-from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample, voxel_keys
+from luojia_map.mapping.voxel_map import VoxelMap, get_voxel_map, voxel_downsample, voxel_keys
 
 
 def test_thinning_keeps_one_point_per_voxel_nearest_centre() -> None:
     rng = np.random.default_rng(0)
-    vm = VoxelMap(voxel=0.5, rule="nearest")
+    vm = VoxelMap(0.5, 200.0, "nearest", 100)
     pts = rng.uniform(-3, 3, (5000, 3))
     for chunk in np.array_split(pts, 7):
         vm.insert(chunk)
@@ -34,7 +33,7 @@ def test_thinning_keeps_one_point_per_voxel_nearest_centre() -> None:
 
 def test_mean_rule_averages_observations() -> None:
     rng = np.random.default_rng(5)
-    vm = VoxelMap(voxel=0.2, rule="mean", mean_cap=1000)
+    vm = VoxelMap(0.2, 200.0, "mean", 1000)
     true = np.array([[0.05, 0.05, 0.05], [1.05, 0.05, 0.05]])
     obs = [true + rng.normal(0, 0.01, true.shape) for _ in range(400)]
     for o in obs:
@@ -44,21 +43,14 @@ def test_mean_rule_averages_observations() -> None:
     assert np.max(np.abs(vm.points - true)) < 0.003  # 1 cm noise averaged down 20×
 
 
-@pytest.mark.parametrize("kernels", ["numpy", "compiled"])
-def test_knn_equals_brute_force(kernels: str) -> None:
-    """numpy: the main and recent trees merged; compiled: the voxel-cell index."""
-    if kernels == "compiled" and native.kernels() is None:
-        pytest.skip("the compiled core is not built")
+def test_knn_equals_brute_force() -> None:
     rng = np.random.default_rng(1)
+    vm = VoxelMap(0.1, 200.0, "mean", 100)
     # every point in its own voxel: the searched set is exactly the map
-    with native.using(kernels):
-        vm = VoxelMap(voxel=0.1, min_rebuild=1000, single_tree_max=0)
     grid = np.stack(np.meshgrid(*[np.arange(20)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5
     grid = grid * 0.1 + rng.uniform(-0.03, 0.03, grid.shape)
     for chunk in np.array_split(rng.permutation(grid), 37):
         vm.insert(chunk)
-    if kernels == "numpy":
-        assert vm.rebuilds >= 2 and len(vm._recent_pts) > 0  # both trees in use
     q = rng.uniform(0, 2, (300, 3))
     nbrs, d2 = vm.knn(q, 5)
     brute = np.sort(((q[:, None, :] - vm.points[None]) ** 2).sum(-1), axis=1)[:, :5]
@@ -71,15 +63,25 @@ def test_knn_equals_brute_force(kernels: str) -> None:
     assert all(tuple(p) in live for p in nbrs.reshape(-1, 3))
 
 
+def test_factory_takes_every_setting_from_the_config() -> None:
+    cfg = MapConfig().with_overrides(
+        {"map": {"voxel": 0.3, "window_side": 50.0, "point_rule": "nearest", "mean_cap": 7}}
+    )
+    vm = get_voxel_map(cfg.map)
+    assert (vm.voxel, vm.window_side, vm.rule, vm.mean_cap) == (0.3, 50.0, "nearest", 7)
+    default = get_voxel_map(MapConfig().map)
+    assert (default.voxel, default.rule, default.mean_cap) == (0.2, "mean", 100)
+
+
 def test_knn_on_tiny_map_reports_missing_neighbours() -> None:
-    vm = VoxelMap(voxel=0.2)
+    vm = VoxelMap(0.2, 200.0, "mean", 100)
     vm.insert(np.array([[0.0, 0, 0], [1.0, 0, 0]]))
     _, d2 = vm.knn(np.zeros((1, 3)), 5)
     assert d2[0, 0] == 0.0 and d2[0, 1] == 1.0 and np.all(np.isinf(d2[0, 2:]))
 
 
 def test_window_follows_sensor_and_archive_keeps_map() -> None:
-    vm = VoxelMap(voxel=0.5, window_side=20.0)
+    vm = VoxelMap(0.5, 20.0, "mean", 100)
     xs = np.arange(0, 100, 0.5)
     wall = np.stack([xs, np.full_like(xs, 2.0), np.zeros_like(xs)], 1)
     vm.follow(np.zeros(3))
@@ -123,13 +125,13 @@ def test_empty_map_is_a_valid_zero_vertex_ply(tmp_path) -> None:
     assert len(o3d.t.io.read_point_cloud(str(path)).point.positions) == 0
 
 
-def test_knn_single_fresh_tree_equals_brute_force() -> None:
+def test_knn_of_averaged_random_points_equals_brute_force() -> None:
     rng = np.random.default_rng(3)
-    vm = VoxelMap(voxel=0.1)  # small map: one tree rebuilt at every insertion
+    vm = VoxelMap(0.1, 200.0, "mean", 100)  # several points per voxel, averaged
     for _ in range(5):
         vm.insert(rng.uniform(0, 2, (500, 3)))
     q = rng.uniform(0, 2, (200, 3))
     nbrs, d2 = vm.knn(q, 5)
     brute = np.sort(((q[:, None, :] - vm.points[None]) ** 2).sum(-1), axis=1)[:, :5]
-    assert np.allclose(np.sort(d2, axis=1), brute, atol=1e-12)
+    assert np.allclose(d2, brute, atol=1e-12)
     assert np.allclose(((nbrs - q[:, None]) ** 2).sum(-1), d2, atol=1e-12)

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import pytest
+import tomli_w
 
 from luojia_map.config import MapConfig
 from luojia_map.errors import InputError, OutputError
@@ -27,9 +28,10 @@ LUOJIA = REPO / ".venv" / "bin" / "luojia"
 def lab_bag(tmp_path_factory) -> Path:
     from luojia_map.sim import simulate_to_file
 
-    # one 30 s recording serves every test here (the others stop early with max_scans)
+    # one 60 s recording serves every test here (the others stop early with max_scans); the
+    # interruption test needs its 600 scans to outlast a second of the compiled core
     out = tmp_path_factory.mktemp("lio_bag") / "lab.bag"
-    simulate_to_file("lab", out, "gentle", 30.0, 0)
+    simulate_to_file("lab", out, "gentle", 60.0, 0)
     return out
 
 
@@ -75,7 +77,7 @@ def test_run_mapping_writes_every_output(lab_bag: Path, tmp_path: Path) -> None:
     assert set(rep["timings_ms"]["update"]) == {"median", "p95"}
     assert rep["duration_s"] == pytest.approx(8.0, abs=0.15)
     assert rep["input"]["container"] and rep["input"]["imu_topic"] == "/livox/imu"
-    assert rep["kernels"] in ("compiled", "numpy")
+    assert rep["kernels"] == "compiled"  # the only kernels there are
     ex = rep["exploration"]  # the grid's thread overlaps: waiting for it is part of its time
     assert 0 <= ex["occupancy_wait_s"] < rep["wall_s"] and ex["occupancy_added_share"] >= 0
     assert ex["occupancy_wait_s"] <= ex["occupancy_time_s"] + 0.05
@@ -132,6 +134,34 @@ def test_config_overrides_and_errors() -> None:
     assert "voxel = 0.25" in text and "extrinsic_R" in text
 
 
+def test_old_config_with_retired_map_keys_still_runs(lab_bag: Path, tmp_path: Path) -> None:
+    """A config.toml written by an earlier version holds four k-d tree knobs that no longer
+    exist: ``--config`` still runs it and says, in report.json's warnings, what it ignored."""
+    from luojia_cli.main import run
+    from luojia_map.config import RETIRED_KEYS
+
+    retired = {"rebuild_fraction": 0.1, "min_rebuild": 500, "single_tree_max": 15000, "workers": 1}
+    old = MapConfig().to_dict()
+    old["map"].update(retired)
+    path = tmp_path / "config.toml"
+    path.write_text(tomli_w.dumps(old))
+    cfg = MapConfig.from_toml(path)
+    assert cfg == MapConfig()  # the retired keys change nothing ...
+    assert [k in w for k, w in zip(RETIRED_KEYS, cfg.warnings, strict=True)] == [True] * 4
+    assert all("retired" in w and "ignored" in w for w in cfg.warnings)
+    assert "rebuild_fraction" not in cfg.to_toml()  # ... and are not written again
+    with pytest.raises(InputError, match=r"unknown config key 'map\.rebuild_fractions'"):
+        MapConfig().with_overrides({"map.rebuild_fractions": 0.1})  # a typo is still an error
+    out = tmp_path / "out"
+    assert (
+        run(["map", str(lab_bag), "--config", str(path), "--max-scans", "25", "--out", str(out)])
+        == 0
+    )
+    rep = json.loads((out / "report.json").read_text())
+    assert sum("retired" in w for w in rep["warnings"]) == 4
+    assert "rebuild_fraction" not in (out / "config.toml").read_text()
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_keeps_what_is_done(lab_bag: Path, tmp_path: Path, sig: signal.Signals) -> None:
     bag = lab_bag
@@ -140,21 +170,21 @@ def test_interrupt_keeps_what_is_done(lab_bag: Path, tmp_path: Path, sig: signal
         [str(LUOJIA), "map", str(bag), "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
-        # The numpy kernels (~45 scans/s here) keep the 300 scans busy for ~7 s; the compiled
-        # ones finish them in ~2 s, too close to the signal below.
-        env={**os.environ, "PYTHONUNBUFFERED": "1", "LUOJIA_KERNELS": "numpy"},
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     deadline = time.time() + 60
     while not (out / ".luojia.lock").exists() and time.time() < deadline:
         time.sleep(0.05)
-    time.sleep(2.0)  # inside the scan loop: init needs 20 scans, all 300 take longer
+    # Inside the scan loop: the rest initialisation needs 20 scans (0.1-0.3 s at the 70-220
+    # scans/s seen), while finishing all 600 within the second would take over 600 scans/s.
+    time.sleep(1.0)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err.decode()
     rep = json.loads((out / "report.json").read_text())
     assert rep["interrupted"] is True
     tum = _read_tum(out / "trajectory.tum")
-    assert 0 < len(tum) == rep["scans"] < 300
+    assert 0 < len(tum) == rep["scans"] < 600
     assert len(o3d.io.read_point_cloud(str(out / "map.ply")).points) == rep["map_points"] > 0
     assert not [p for p in out.iterdir() if ".tmp" in p.name or p.name == ".luojia.lock"]
     assert sys.executable  # (subprocess ran the installed console script)

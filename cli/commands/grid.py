@@ -32,6 +32,7 @@ def grid_command(
     A map folder gives its ray-cast occupancy.bt (resampled if --resolution differs: the scans are not kept, so free space cannot be cast again), else its map.ply. A bare cloud has no rays, so only its occupied cells are known.
     """
     from luojia_map.export import BARE_CLOUD_WARNING, export_map
+    from luojia_map.grid.exploration import exploration_stats
     from luojia_map.grid.load import resolve_map_source
     from luojia_map.grid.occupancy import OccupancyGrid
 
@@ -54,7 +55,7 @@ def grid_command(
         soft_wrap=True,
     )
     if result.grid is not None:
-        s = OccupancyGrid.from_dense(result.grid).exploration_stats(float("nan"), float("nan"))
+        s = exploration_stats(OccupancyGrid.from_dense(result.grid), float("nan"), float("nan"))
         size = " × ".join(f"{v:.2f}" for v in s["bbox_size_m"])
         console.print(
             f"occupied {s['occupied_cells']}, free {s['free_cells']}; explored volume "

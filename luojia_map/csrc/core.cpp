@@ -1,18 +1,22 @@
 // Per-point kernels of the LiDAR-inertial odometry, compiled because numpy cannot fuse them.
 //
-// Each function has a numpy reference in the library (named below) that the tests compare it
-// with and that runs when this module is not built. The math is the same; only loops differ.
+// The library requires this module (luojia_map.native). Each kernel's caller, and its numpy
+// reference: the oracle the tests compare it with by stated tolerances.
 //
-//   deskew            luojia_map.lio.scan.undistort
-//   voxel_centroids   luojia_map.mapping.voxel_map.voxel_downsample
-//   fit_planes        luojia_map.lio.matching.PointToPlane.search (plane part)
-//   accumulate        luojia_map.lio.matching.PointToPlane.__call__ (the 6×6 sums)
-//   VoxelIndex        luojia_map.mapping.voxel_map.VoxelMap's two cKDTrees (exact k-NN)
-//   custom_points     luojia_map.io.codec.decode_custom's structured-array decoding
-//   select_points     luojia_map.lio.scan.preprocess
-//   propagate         luojia_map.lio.ieskf.propagate
+//   kernel           its caller (luojia_map.)             its reference (tests/reference/)
+//   deskew           lio.scan.undistort                   scan.undistort
+//   voxel_centroids  mapping.voxel_map.voxel_downsample   voxel_map.voxel_downsample
+//   fit_planes       lio.matching.PointToPlane.search     matching.valid_planes
+//   accumulate       lio.matching.PointToPlane            matching.accumulate
+//   VoxelIndex       mapping.voxel_map.VoxelMap           voxel_map.VoxelTable
+//   custom_points    io.codec.decode_custom               codec.custom_points
+//   select_points    lio.scan.preprocess                  scan.select_points
+//   propagate        lio.ieskf.propagate                  ieskf.propagate
 //
-// Every kernel releases the GIL: the occupancy grid runs on another thread meanwhile.
+// The arithmetic is plain IEEE double (float where the data are float32) in whatever order
+// reads best, and the compiler may fuse multiply-adds where the target has them: nothing here
+// has to repeat numpy's rounding. Every kernel releases the GIL: the occupancy grid runs on
+// another thread meanwhile.
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -33,7 +37,10 @@ using luojia::FlatMap;
 
 namespace {
 
-using Arr = py::array_t<double, py::array::c_style | py::array::forcecast>;
+// C-contiguous arrays of T, converted on the way in when they are not.
+template <class T>
+using carray = py::array_t<T, py::array::c_style | py::array::forcecast>;
+using Arr = carray<double>;
 
 const double* data_of(const Arr& a, py::ssize_t rows, py::ssize_t cols, const char* name) {
     const py::ssize_t want = rows * cols;
@@ -148,8 +155,8 @@ inline M3 mul3(const M3& A, const M3& B) {
 }
 
 // I + a[φ]× + b[φ]×², the shape of both Exp (a = sinθ/θ, b = (1−cosθ)/θ²) and the right
-// Jacobian (−(1−cosθ)/θ², (θ−sinθ)/θ³), with geometry.so3_exp's and right_jacobians' series
-// below θ = 1e-6.
+// Jacobian (−(1−cosθ)/θ², (θ−sinθ)/θ³), with the series of geometry.so3_exp and
+// geometry.so3_right_jacobian below θ = 1e-6.
 inline M3 rodrigues(const double* phi, bool jacobian) {
     const double t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2];
     const double th = std::sqrt(t2);
@@ -169,15 +176,14 @@ inline M3 rodrigues(const double* phi, bool jacobian) {
     return out;
 }
 
-// Forward propagation over the knots t (m+1) from the state at t[0]: ieskf.propagate's
-// numpy reference, interval by interval (FAST-LIO2 T-RO 2022 §IV-B, eqs. 2-8; right
+// Forward propagation over the knots t (m+1) from the state at t[0], interval by interval
+// (FAST-LIO2 T-RO 2022 §IV-B, eqs. 2-8; right
 // perturbation, error state [δθ δp δv δbg δba δg]). Interval j uses the mean of its end
 // samples, the exact rotation for a constant rate, the specific force rotated at the
 // mid-attitude; a gap interval holds the rate at zero world acceleration. P ← F P Fᵀ + Q_d.
 py::tuple propagate(const Arr& R0, const Arr& p0, const Arr& v0, const Arr& bg, const Arr& ba,
                     const Arr& g, const Arr& P0, const Arr& t, const Arr& gyro, const Arr& accel,
-                    const Arr& noise,
-                    const py::array_t<bool, py::array::c_style | py::array::forcecast>& gap) {
+                    const Arr& noise, const carray<bool>& gap) {
     constexpr int D = 18;
     const py::ssize_t m = t.size() - 1;
     if (m < 1) throw std::invalid_argument("propagate needs at least two knots");
@@ -294,8 +300,8 @@ py::tuple propagate(const Arr& R0, const Arr& p0, const Arr& v0, const Arr& bg, 
     return py::make_tuple(Rn, pn, vn, Pout, Rs, ps, vs, ws, accs);
 }
 
-// Voxel keys exactly as voxel_map.voxel_keys: floor(p / voxel) + 2²⁰, clipped to 21 bits
-// (a non-finite coordinate lands on 0, as numpy's cast then clip does).
+// Voxel keys as voxel_map.voxel_keys packs them: floor(p / voxel) + 2²⁰, clipped to 21 bits
+// (a non-finite coordinate lands on 0).
 constexpr int kBits = 21;
 constexpr int64_t kOffset = int64_t(1) << 20;
 constexpr int64_t kMax = (int64_t(1) << kBits) - 1;
@@ -313,7 +319,7 @@ inline int64_t pack_voxel(const double* q, double voxel) {  // voxel_map.voxel_k
 }
 
 // Centroid of the points (and mean value) of every occupied voxel, voxels in ascending key
-// order (the order np.unique gives), sums taken in point order (as np.bincount does).
+// order (as voxel_map.voxel_keys sorts), the sums taken in point order.
 py::tuple voxel_centroids(const Arr& points, double voxel, const Arr& values, bool has_values) {
     const py::ssize_t n = points.size() / 3;
     const double* P = data_of(points, n, 3, "points");
@@ -371,7 +377,7 @@ py::tuple voxel_centroids(const Arr& points, double voxel, const Arr& values, bo
 }
 
 // Smallest-eigenvalue unit eigenvector and ascending eigenvalues of a symmetric 3×3 matrix,
-// as matching.eig_sym3: trigonometric eigenvalues (Smith, CACM 4(4), 1961), the vector as the
+// by trigonometric eigenvalues (Smith, CACM 4(4), 1961), the vector as the
 // largest cross product of two rows of C − λI.
 void eig_sym3(const double c[6], double n_out[3], double lam_out[3]) {
     const double c00 = c[0], c01 = c[1], c02 = c[2], c11 = c[3], c12 = c[4], c22 = c[5];
@@ -522,15 +528,12 @@ py::tuple accumulate(const Arr& pts, const Arr& normals, const Arr& offsets, con
     return py::make_tuple(H, z, count, inliers);
 }
 
-// The points a scan registers (scan.preprocess): finite, 0 < r² in [blind², max_range²] with
-// r² = (x² + y²) + z² in float64, a Livox tag whose bits 4-5 are 00 or 01 (when asked), a
+// The points a scan registers (scan.preprocess): finite, 0 < r² in [blind², max_range²] (r²
+// of the float32 point in float64), a Livox tag whose bits 4-5 are 00 or 01 (when asked), a
 // finite time; then every n-th of those. Returns float64 points, absolute times, intensity.
-py::tuple select_points(
-    const py::array_t<float, py::array::c_style | py::array::forcecast>& pts,
-    const py::array_t<float, py::array::c_style | py::array::forcecast>& offsets,
-    const py::array_t<float, py::array::c_style | py::array::forcecast>& intensity,
-    const py::array_t<uint8_t, py::array::c_style | py::array::forcecast>& tag, double t0,
-    double blind, double max_range, bool drop_noise_tags, int64_t every_nth) {
+py::tuple select_points(const carray<float>& pts, const carray<float>& offsets,
+                        const carray<float>& intensity, const carray<uint8_t>& tag, double t0,
+                        double blind, double max_range, bool drop_noise_tags, int64_t every_nth) {
     const py::ssize_t n = offsets.size();
     if (pts.size() != 3 * n || intensity.size() != n || tag.size() != n)
         throw std::invalid_argument("select_points: fields of different lengths");
@@ -571,8 +574,7 @@ py::tuple select_points(
 
 // livox CustomMsg points (offset_time u32 ns, x y z f32, reflectivity tag line u8; 19 bytes
 // apart in ROS1, 20 in CDR) → the LidarScan arrays in one pass, dropping non-returns exactly
-// as codec._valid_mask does (0 < x²+y²+z² < inf, in float32). The numpy path is
-// codec.decode_custom's structured view.
+// as codec._valid_mask does for PointCloud2 (0 < x²+y²+z² < inf, in float32).
 template <typename T>
 inline T load(const uint8_t* p, bool swap) {
     T v;
@@ -626,7 +628,7 @@ py::tuple custom_points(const py::buffer& buf, py::ssize_t offset, py::ssize_t n
 }
 
 // Exact k-nearest-neighbour index over the thinned map (one point per map voxel), the
-// compiled alternative to VoxelMap's two cKDTrees. Points live in cells of 2×2×2 map voxels
+// table voxel_map.VoxelMap searches. Points live in cells of 2×2×2 map voxels
 // (≤ 8 each) in an open-addressing hash, so an insertion or a removal touches one cell and
 // nothing is ever rebuilt (the role of FAST-LIO2's ikd-Tree, Cai et al. arXiv 2102.10808,
 // laid out like Faster-LIO's iVox, Bai et al. RA-L 2022, but searched exactly: rings of cells
@@ -641,9 +643,7 @@ public:
     // voxel it enters with count 1; into a held one, "mean" moves the point by
     // 1/(min(count, cap − 1) + 1) of the difference (count capped at cap), "nearest" keeps
     // whichever is nearer the centre (with its intensity). Returns the number of new voxels.
-    int64_t insert(const Arr& points,
-                   const py::array_t<float, py::array::c_style | py::array::forcecast>& intensity,
-                   bool mean, int32_t mean_cap) {
+    int64_t insert(const Arr& points, const carray<float>& intensity, bool mean, int32_t mean_cap) {
         const py::ssize_t n = points.size() / 3;
         const double* P = data_of(points, n, 3, "points");
         if (intensity.size() != n) throw std::invalid_argument("intensity: one per point");
@@ -722,7 +722,7 @@ public:
         return py::make_tuple(P, I);
     }
 
-    // The whole table in ascending voxel-key order (as voxel_map's numpy table): keys,
+    // The whole table in ascending voxel-key order (voxel_map.voxel_keys): keys,
     // points, intensities, observation counts.
     py::tuple table() const {
         struct Row {
@@ -793,7 +793,7 @@ private:
         int32_t count[8];
     };
 
-    double centre_dist2(const double* q) const {  // |q − voxel centre|², (x² + y²) + z²
+    double centre_dist2(const double* q) const {  // |q − voxel centre|²
         double e[3];
         for (int a = 0; a < 3; ++a) e[a] = q[a] - (std::floor(q[a] / voxel_) + 0.5) * voxel_;
         return (e[0] * e[0] + e[1] * e[1]) + e[2] * e[2];
@@ -934,7 +934,7 @@ private:
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
-    m.doc() = "luojia-map compiled per-point kernels (numpy references in the library)";
+    m.doc() = "luojia-map compiled per-point kernels (numpy references in tests/reference)";
     m.def("deskew", &deskew, "Backward-propagation undistortion to the scan end (IMU frame).");
     m.def("voxel_centroids", &voxel_centroids, py::arg("points"), py::arg("voxel"),
           py::arg("values"), py::arg("has_values"), "Per-voxel centroids, sorted by key.");

@@ -1,4 +1,5 @@
-// Occupancy ray casting core (the model and the numpy reference: luojia_map/grid/occupancy.py).
+// Occupancy ray casting core (the model: luojia_map/grid/occupancy.py; the numpy reference the
+// tests compare it with by stated tolerances: tests/reference/occupancy.py).
 //
 // One scan is integrated in two calls so the pool can grow in Python in between:
 //   cast_points - finite filter, max_range truncation, ray selection, distance-band
@@ -8,17 +9,11 @@
 //   apply_scan  - the clamped log-odds updates (eqs. 2-4 of the same paper) into the pool.
 // Both release the GIL for all of their work, so the grid runs beside the estimator.
 //
-// Every float operation repeats the numpy reference's, in the same precision and order
-// (float32 where it uses float32, sums of squares as (x² + y²) + z², no fused multiply-add),
-// so the cells are bit-identical.
-
-#if defined(__FMA__) || defined(__aarch64__) || defined(__ARM_FEATURE_FMA)
-#if defined(__clang__)
-#pragma clang fp contract(off)
-#elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
-#endif
-#endif
+// Arithmetic: a return's cell is floor(p · (1/res)) in float64, exactly the key OctoMap's
+// coordToKey (and OccupancyGrid.keys_of) gives it. Rays are sampled in float32 cell units
+// relative to a corner of the scan's box, where the compiler may fuse the multiply-adds: a
+// sample within rounding of a cell face lands in either cell, which only decides which of
+// two neighbouring cells a ray clears, never makes a return's cell free.
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -50,7 +45,7 @@ constexpr uint8_t kEndpoint = 1;  // a return (hit or truncated) lies in the cel
 constexpr uint8_t kHit = 2;       // a non-truncated return lies in the cell
 constexpr uint8_t kFree = 4;      // a ray sample lies in the cell
 
-// pack_keys() of occupancy.py: x high, z low; two's complement like numpy's int64 shifts.
+// occupancy.pack_keys: x high, z low; two's complement like numpy's int64 shifts.
 inline int64_t pack3(int64_t x, int64_t y, int64_t z) {
     return static_cast<int64_t>((static_cast<uint64_t>(x) << 32) |
                                 (static_cast<uint64_t>(y) << 16) | static_cast<uint64_t>(z));
@@ -62,8 +57,8 @@ inline int64_t floor_shift(int64_t v) {
 
 using luojia::FlatMap;
 
-// Flag address of a cell of the scan-local box, x-major as the reference's linear index. (An
-// 8×8×8-brick layout was tried for locality along rays: no faster, measured on lab and cave.)
+// Flag address of a cell of the scan-local box. (An 8×8×8-brick layout was tried for
+// locality along rays: no faster, measured on lab and cave.)
 struct BoxIndex {
     explicit BoxIndex(const int64_t dims[3]) : s0(dims[1] * dims[2]), s1(dims[2]) {}
     int64_t operator()(int64_t x, int64_t y, int64_t z) const { return z + x * s0 + y * s1; }
@@ -72,8 +67,7 @@ struct BoxIndex {
 
 // Flags of the scan-local box: a byte array kept per thread from scan to scan and handed
 // back zeroed (only the cells a scan touched are cleared; a fresh zeroed array per scan
-// cost ~1.3 ms of page faults on a cave scan's ~10 MB box), or a hash for boxes the numpy
-// reference would not bitmap either.
+// cost ~1.3 ms of page faults on a cave scan's ~10 MB box), or a hash for boxes over 64 MB.
 class DenseFlags {
 public:
     explicit DenseFlags(int64_t n) : p_(scratch()) {
@@ -120,13 +114,13 @@ struct ScanCells {
     bool in_range = true;
     bool applied = false;
     std::vector<int64_t> block_keys;                 // blocks the scan touches, packed block keys
-    std::vector<int64_t> missing_free, missing_hit;  // sorted, as the reference allocates them
+    std::vector<int64_t> missing_free, missing_hit;  // ascending
     std::vector<Cell> free_cells, hit_cells;
 };
 
 namespace {
 
-// _direction_bins() of occupancy.py for one unit vector, in its float32 arithmetic.
+// The direction bin of a float32 unit vector on a cube map with n × n cells per face.
 inline int64_t direction_bin(const float* u, int64_t n, float half_n) {
     const float a0 = std::fabs(u[0]), a1 = std::fabs(u[1]), a2 = std::fabs(u[2]);
     int major = 0;
@@ -147,10 +141,9 @@ inline int64_t direction_bin(const float* u, int64_t n, float half_n) {
 }
 
 struct CastInput {
-    const double* ends;  // (N, 3) world returns, max_range-truncated
-    const uint8_t* far;  // (N,) truncated returns (numpy bool: 0 / 1)
-    const float*
-        length;  // (N,) float32 |float32(ends / res - origin / res)| (geometry.sum_sq_rows)
+    const double* ends;   // (N, 3) world returns, max_range-truncated
+    const uint8_t* far;   // (N,) truncated returns (numpy bool: 0 / 1)
+    const float* length;  // (N,) float32 |float32(ends / res - origin / res)|
     int64_t n;
     double origin[3];
     double inv;
@@ -160,11 +153,10 @@ struct CastInput {
     int64_t nbkeys;
 };
 
-// Rays for free space, the reference's np.unique(return_index=True) of the free_ray_voxel
-// cells: the first return of each cell. Sorted order only broke length ties in _segments,
-// so the packed cell key is kept as the tie-breaker instead of sorting. The cells are
-// deduplicated in an array over their box when it is small and the packing is one-to-one
-// (it is not beyond 16 bits in y or z, and the reference then merges cells: so do we).
+// Rays for free space: the first return of each free_ray_voxel cell. Its packed cell key
+// breaks length ties in segments(), so the choice does not depend on the point order. The
+// cells are deduplicated in an array over their box when it is small and the packing is
+// one-to-one (it is not beyond 16 bits in y or z, where cells merge: harmless, fewer rays).
 void select_rays(const CastInput& in, std::vector<int32_t>& rays, std::vector<int64_t>& tie) {
     const int64_t n = in.n;
     auto cell = [&](int64_t i, int a) {
@@ -204,8 +196,9 @@ void select_rays(const CastInput& in, std::vector<int32_t>& rays, std::vector<in
     }
 }
 
-// _segments() of occupancy.py: band [a, b) is cast by the longest ray of each direction bin
-// of 0.7 / b rad, until a band would keep more than half of the rays.
+// Distance-band thinning (OccupancyGrid's docstring): band [a, b) cells is cast by the longest
+// ray of each direction bin of 0.7 / b rad, until a band would keep more than half of the
+// rays; from there every ray is cast to its end.
 std::vector<Segment> segments(const std::vector<float>& unit, const std::vector<float>& len,
                               const std::vector<int64_t>& tie) {
     std::vector<Segment> segs;
@@ -224,7 +217,7 @@ std::vector<Segment> segments(const std::vector<float>& unit, const std::vector<
         for (int32_t r : alive) {
             bool inserted;
             int32_t& b = best.find_or_insert(direction_bin(&unit[3 * r], nb, half_n), r, inserted);
-            // lexsort((-length, bin)) is stable over rays in key order: longest, then lowest key.
+            // the longest ray of the bin, the lowest cell key among equally long ones
             if (!inserted && (len[r] > len[b] || (len[r] == len[b] && tie[r] < tie[b]))) b = r;
         }
         if (2 * best.size() > alive.size()) break;
@@ -239,15 +232,21 @@ std::vector<Segment> segments(const std::vector<float>& unit, const std::vector<
     return segs;
 }
 
+// The box cell of return i: floor(p / res) in float64 (OctoMap's key) minus the box corner.
+inline void return_cell(const CastInput& in, int64_t i, const double low[3], int64_t c[3]) {
+    for (int a = 0; a < 3; ++a)
+        c[a] = static_cast<int64_t>(std::floor(in.ends[3 * i + a] * in.inv)) -
+               static_cast<int64_t>(low[a]);
+}
+
 template <class Flags>
 void mark_cells(const CastInput& in, const double low[3], const int64_t dims[3], Flags& flags,
                 std::vector<Coord>& free, std::vector<Coord>& hits) {
     const BoxIndex at(dims);
-    // Returns, in float64 as the reference's keys: never free; non-truncated ones are hits.
+    // Returns, keyed as OccupancyGrid.keys_of: never free; non-truncated ones are hits.
     for (int64_t i = 0; i < in.n; ++i) {
         int64_t c[3];
-        for (int a = 0; a < 3; ++a)
-            c[a] = static_cast<int64_t>(in.ends[3 * i + a] * in.inv - low[a]);
+        return_cell(in, i, low, c);
         uint8_t& f = flags[at(c[0], c[1], c[2])];
         if (!in.far[i] && !(f & kHit)) {
             f |= kHit;
@@ -257,8 +256,8 @@ void mark_cells(const CastInput& in, const double low[3], const int64_t dims[3],
         f |= kEndpoint;
     }
 
-    // Rays, in float32 relative to the box corner as the reference: t = t0 + k * step,
-    // min(t, t1), unit * t + lo, truncated.
+    // Rays, in float32 relative to the box corner: t = t0 + k * step, min(t, t1), unit * t + lo,
+    // truncated (= floor: the box has a one-cell margin, so every sample is positive).
     std::vector<int32_t> rays;
     std::vector<int64_t> tie;
     select_rays(in, rays, tie);
@@ -285,9 +284,8 @@ void mark_cells(const CastInput& in, const double low[3], const int64_t dims[3],
     for (const Segment& s : segs) {
         const float ux = unit[3 * s.ray], uy = unit[3 * s.ray + 1], uz = unit[3 * s.ray + 2];
         int64_t n = static_cast<int64_t>((s.t1 - s.t0) / step) + 2;
-        // The reference pads each segment to the longest of its chunk with samples clamped to
-        // t1. They only add cells if t0 + (n - 1) * step fell short of t1, which float32
-        // rounding of (t1 - t0) / step could in principle do: then cast on to t1.
+        // float32 rounding of (t1 - t0) / step could leave the last sample short of t1: cast on
+        // to it.
         while (s.t0 + static_cast<float>(n - 1) * step < s.t1) ++n;
         if (free.size() < count + static_cast<size_t>(n))
             free.resize(std::max(2 * free.size(), count + static_cast<size_t>(n)));
@@ -318,8 +316,7 @@ void clear_cells(const CastInput& in, const double low[3], const int64_t dims[3]
     const BoxIndex at(dims);
     for (int64_t i = 0; i < in.n; ++i) {
         int64_t c[3];
-        for (int a = 0; a < 3; ++a)
-            c[a] = static_cast<int64_t>(in.ends[3 * i + a] * in.inv - low[a]);
+        return_cell(in, i, low, c);
         flags[at(c[0], c[1], c[2])] = 0;
     }
     for (const Coord& c : free) flags[at(c.x, c.y, c.z)] = 0;
@@ -386,7 +383,7 @@ void cast_impl(const CastInput& in, ScanCells& out) {
             mn[a] = std::min(mn[a], q);
             mx[a] = std::max(mx[a], q);
         }
-    // keys_of()'s range check, before any state changes.
+    // OccupancyGrid.keys_of's range check, before any state changes.
     for (int a = 0; a < 3; ++a)
         if (!(std::floor(mn[a]) + kKeyOffset >= 0.0) ||
             !(std::floor(mx[a]) + kKeyOffset < 2.0 * kKeyOffset)) {
@@ -418,14 +415,13 @@ void cast_impl(const CastInput& in, ScanCells& out) {
 template <class T>
 using carray = py::array_t<T, py::array::c_style | py::array::forcecast>;
 
-// a0² + a1² + a2² summed as geometry.sum_sq_rows does: (a0² + a1²) + a2².
 template <class T>
 inline T dot3(const T* a) {
-    return (a[0] * a[0] + a[1] * a[1]) + a[2] * a[2];
+    return a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
 }
 
-// insert_scan()'s preparation of a raw cloud: drop non-finite rows, truncate rays longer
-// than max_range (<= 0: none) to it, and the float32 ray lengths of _scan_cells.
+// OccupancyGrid.insert_scan's preparation of a raw cloud: drop non-finite rows, truncate rays
+// longer than max_range (<= 0: none) to it, and the float32 ray lengths in cell units.
 struct Prepared {
     std::vector<double> ends;
     std::vector<uint8_t> far;

@@ -15,8 +15,8 @@ import struct
 
 import numpy as np
 
-from luojia_map import native
 from luojia_map.errors import RecordingError
+from luojia_map.native import core
 from luojia_map.types import LidarScan
 
 #: Refuse clouds claiming more points than this before allocating anything (issue 7).
@@ -146,29 +146,9 @@ def decode_custom(buf: bytes | memoryview, cdr: bool) -> LidarScan:
     if n:
         c.align(4)
         c.need((n - 1) * stride + 19)
-        core = native.kernels()
-        if core is not None:  # one compiled pass instead of the structured view's copies
-            pts, off, inten, tag, line = core.custom_points(c.buf, c.pos, n, stride, c.end == ">")
-            return LidarScan(t0, pts, off, inten, tag, line, frame, has_point_times=True)
-        dt = _CUSTOM_POINT if c.end == "<" else _CUSTOM_POINT.newbyteorder(">")
-        arr = np.ndarray((n,), dtype=dt, buffer=c.buf, offset=c.pos, strides=(stride,))
-    else:
-        arr = np.zeros(0, _CUSTOM_POINT)
-    pts = _xyz(arr)
-    keep = _valid_mask(pts)
-    sel = arr if keep is None else arr[keep]
-    if keep is not None:
-        pts = pts[keep]
-    return LidarScan(
-        t0=t0,
-        points=pts,
-        offsets=(sel["offset_time"] * 1e-9).astype(np.float32),
-        intensity=sel["reflectivity"].astype(np.float32),
-        tag=np.ascontiguousarray(sel["tag"]),
-        line=np.ascontiguousarray(sel["line"]),
-        frame_id=frame,
-        has_point_times=True,
-    )
+    # one compiled pass: decode, drop non-returns (0 < x² + y² + z² < inf in float32)
+    pts, off, inten, tag, line = core.custom_points(c.buf, c.pos, n, stride, c.end == ">")
+    return LidarScan(t0, pts, off, inten, tag, line, frame, has_point_times=True)
 
 
 def _xyz(arr: np.ndarray) -> np.ndarray:

@@ -1,4 +1,7 @@
-"""LiDAR-inertial odometry: the error-state iterated Kalman filter of FAST-LIO2 in numpy.
+"""LiDAR-inertial odometry: the error-state iterated Kalman filter of FAST-LIO2.
+
+The filter's algebra is numpy; its per-point kernels (propagation, deskew, plane fits, the
+normal equations) are the compiled core's (:mod:`luojia_map.native`).
 
 - :mod:`.state`: the state on SO(3) × R¹⁵ and ⊞/⊟;
 - :mod:`.ieskf`: IMU propagation (F_x, F_w Q F_wᵀ) and the iterated update with the

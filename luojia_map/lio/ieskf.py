@@ -14,20 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from luojia_map import native
-from luojia_map.geometry import skew, so3_exp, so3_right_jacobian
-from luojia_map.lio.state import (
-    BA,
-    BG,
-    DIM,
-    GRAV,
-    POS,
-    ROT,
-    VEL,
-    NavState,
-    boxminus,
-    boxplus,
-)
+from luojia_map.geometry import so3_right_jacobian
+from luojia_map.lio.state import DIM, POS, ROT, VEL, NavState, boxminus, boxplus
+from luojia_map.native import core
 
 
 @dataclass(frozen=True)
@@ -75,8 +64,9 @@ def propagate(
     (trapezoid), rotation integrated exactly for a constant rate and the specific force
     rotated at the interval's mid-attitude. Intervals flagged in ``gap`` (no IMU data) hold
     the rate and assume zero world acceleration (constant velocity), so a dropped IMU stream
-    degrades gracefully while the covariance grows with Δt. The compiled kernel, when
-    built, runs the same steps interval by interval (no (M, 18, 18) stacks).
+    degrades gracefully while the covariance grows with Δt. The compiled ``propagate`` runs
+    the intervals one by one, P ← F_x P F_xᵀ + Q_d with F_x of T-RO 2022 eq. 7 (right
+    perturbation); P is the full DIM × DIM covariance.
     """
     t = np.asarray(t, dtype=float)
     m = len(t) - 1
@@ -85,67 +75,12 @@ def propagate(
         e = np.zeros((0, 3))
         return x, P.copy(), Segments(t[:0], np.zeros((0, 3, 3)), e, e, e, e)
     gap = np.zeros(m, bool) if gap is None else np.asarray(gap, bool)
-    core = native.kernels()
-    if core is not None and P.shape == (DIM, DIM):  # the same steps, compiled
-        q = np.array([noise.gyro, noise.accel, noise.gyro_bias, noise.accel_bias])
-        gyro, accel = np.asarray(gyro, float), np.asarray(accel, float)
-        x.R, x.p, x.v, P, *seg = core.propagate(
-            x.R, x.p, x.v, x.bg, x.ba, x.g, P, t, gyro, accel, q, gap
-        )
-        return x, P, Segments(t[:-1].copy(), *seg)
-    dts = np.diff(t)
-    w = 0.5 * (gyro[:-1] + gyro[1:]) - x.bg
-    a = 0.5 * (accel[:-1] + accel[1:]) - x.ba
-    phi = w * dts[:, None]
-    exps = so3_exp(phi)
-    half = so3_exp(0.5 * phi)
-    jrs = so3_right_jacobian(phi)
-    # Attitudes at the interval starts: a chain of 3×3 products, the only sequential part.
-    Rs = np.empty((m, 3, 3))
-    R = x.R
-    for j in range(m):
-        Rs[j] = R
-        R = R @ exps[j]
-    Rm = Rs @ half  # mid-interval attitudes
-    a = np.where(gap[:, None], np.einsum("mji,j->mi", Rm, -x.g), a)  # gap: cancel gravity
-    acc = np.einsum("mij,mj->mi", Rm, a) + x.g
-    acc[gap] = 0.0
-    dt = dts[:, None]
-    dv = acc * dt
-    vs = x.v + np.concatenate([np.zeros((1, 3)), np.cumsum(dv, axis=0)[:-1]])
-    dp = vs * dt + 0.5 * acc * dt * dt
-    ps = x.p + np.concatenate([np.zeros((1, 3)), np.cumsum(dp, axis=0)[:-1]])
-    # Error-state transitions F_x (T-RO 2022 eq. 7, right perturbation), all intervals at
-    # once; the specific force is rotated at the mid-attitude R·Exp(φ/2), hence "half".
-    d3 = dts[:, None, None]
-    dv_dth = -np.einsum("mij,mjk->mik", Rs, skew(np.einsum("mij,mj->mi", half, a))) * d3
-    eye3 = np.eye(3)
-    F = np.tile(np.eye(DIM), (m, 1, 1))
-    F[:, ROT, ROT] = np.swapaxes(exps, 1, 2)
-    F[:, ROT, BG] = -jrs * d3
-    F[:, POS, ROT] = 0.5 * dv_dth * d3
-    F[:, POS, VEL] = eye3 * d3
-    F[:, POS, BA] = -0.5 * Rm * d3 * d3
-    F[:, POS, GRAV] = 0.5 * eye3 * d3 * d3
-    F[:, VEL, ROT] = dv_dth
-    F[:, VEL, BA] = -Rm * d3
-    F[:, VEL, GRAV] = eye3 * d3
-    # Discrete noise F_w Q F_wᵀ: isotropic densities make it diagonal, σ²·Δt per block.
-    qd = np.zeros((m, DIM))
-    qd[:, ROT] = (noise.gyro**2 * dts)[:, None]
-    qd[:, VEL] = (noise.accel**2 * dts)[:, None]
-    qd[:, BG] = (noise.gyro_bias**2 * dts)[:, None]
-    qd[:, BA] = (noise.accel_bias**2 * dts)[:, None]
-    diag = np.diag_indices(DIM)
-    P = P.copy()
-    for j in range(m):
-        P = F[j] @ P @ F[j].T
-        P[diag] += qd[j]
-    P = 0.5 * (P + P.T)
-    x.R = R
-    x.v = vs[-1] + dv[-1]
-    x.p = ps[-1] + dp[-1]
-    return x, P, Segments(t[:-1].copy(), Rs, ps, vs, w, acc)
+    q = np.array([noise.gyro, noise.accel, noise.gyro_bias, noise.accel_bias])
+    gyro, accel = np.asarray(gyro, float), np.asarray(accel, float)
+    x.R, x.p, x.v, P, *seg = core.propagate(
+        x.R, x.p, x.v, x.bg, x.ba, x.g, P, t, gyro, accel, q, gap
+    )
+    return x, P, Segments(t[:-1].copy(), *seg)
 
 
 def state_gain(P: np.ndarray, H: np.ndarray, r: float) -> np.ndarray:

@@ -27,7 +27,7 @@ from luojia_map.lio.init import InitResult, static_init
 from luojia_map.lio.matching import PointToPlane
 from luojia_map.lio.scan import preprocess, undistort
 from luojia_map.lio.state import BA, BG, DIM, GRAV, POS, ROT, VEL, NavState
-from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample
+from luojia_map.mapping.voxel_map import get_voxel_map, voxel_downsample
 from luojia_map.types import ImuSample, LidarScan
 
 STAGES = ("preprocess", "propagate", "undistort", "downsample", "update", "map", "total")
@@ -102,16 +102,7 @@ class LioOdometry:
         self.noise = ImuNoise(im.gyro_noise, im.accel_noise, im.gyro_bias_walk, im.accel_bias_walk)
         self.R_LI = np.asarray(im.extrinsic_R, dtype=float)
         self.t_LI = np.asarray(im.extrinsic_t, dtype=float)
-        self.map = VoxelMap(
-            voxel=config.map.voxel,
-            window_side=config.map.window_side,
-            rebuild_fraction=config.map.rebuild_fraction,
-            workers=config.map.workers,
-            min_rebuild=config.map.min_rebuild,
-            single_tree_max=config.map.single_tree_max,
-            rule=config.map.point_rule,
-            mean_cap=config.map.mean_cap,
-        )
+        self.map = get_voxel_map(config.map)
         self.x: NavState | None = None
         self.P: np.ndarray | None = None
         self.t_state: float | None = None

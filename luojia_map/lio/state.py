@@ -66,21 +66,3 @@ def boxminus(x: NavState, y: NavState) -> np.ndarray:
     out[BA] = x.ba - y.ba
     out[GRAV] = x.g - y.g
     return out
-
-
-def rotate_by_rotvec(phi: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Exp(φᵢ)·qᵢ for stacked (N, 3) rotation vectors and vectors, without forming matrices.
-
-    Rodrigues on vectors: q cosθ + (k×q) sinθ + k(k·q)(1−cosθ). Undistortion calls this once
-    per point, so avoiding N 3×3 matrices matters.
-    """
-    theta = np.linalg.norm(phi, axis=1)
-    small = theta < 1e-9
-    safe = np.where(small, 1.0, theta)
-    k = phi / safe[:, None]
-    c = np.cos(theta)[:, None]
-    s = np.sin(theta)[:, None]
-    kq = np.einsum("ij,ij->i", k, q)[:, None]
-    out = q * c + np.cross(k, q) * s + k * kq * (1.0 - c)
-    out[small] = q[small] + np.cross(phi[small], q[small])
-    return out

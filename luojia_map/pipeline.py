@@ -380,7 +380,11 @@ class BackgroundBuilder:
         if self._error is not None:
             raise self._error
         t = time.perf_counter()
-        self._queue.put((origin_world, points_world))
+        # A Ctrl-C raised inside Queue.put (waiting on a full queue) can leave the queue's
+        # condition without the worker's wakeup, and close() then waits forever: the signal
+        # is held until the put is done, then raised (at most one scan's grid time later).
+        with signals_deferred():
+            self._queue.put((origin_world, points_world))
         self.waited_s += time.perf_counter() - t
 
     def close(self) -> None:

@@ -8,10 +8,22 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from luojia_map.outputs import atomic_path
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from luojia_map.grid.dense import DenseGrid
+
+
+class Densifiable(Protocol):
+    """An occupancy grid that can be drawn: anything with ``to_dense()``."""
+
+    def to_dense(self) -> DenseGrid: ...
 
 _MAX_BINS = 900
 
@@ -42,7 +54,7 @@ def write_overview(
     map_points: np.ndarray,
     positions: np.ndarray,
     title: str = "luojia map",
-    grid: object | None = None,
+    grid: Densifiable | None = None,
 ) -> Path:
     """Render the map and the path in plan (x-y, colour = height) and side (x-z) view.
 
@@ -82,11 +94,11 @@ def write_overview(
     return Path(path)
 
 
-def _draw_occupancy_slice(ax: object, grid: object, traj: np.ndarray) -> None:
+def _draw_occupancy_slice(ax: Axes, grid: Densifiable, traj: np.ndarray) -> None:
     """The occupancy slice at the path's median height (or the grid's middle), path on top."""
     from luojia_map.export.slices import draw_slice
 
-    dense = grid.to_dense()  # type: ignore[attr-defined]
+    dense = grid.to_dense()
     lo = dense.origin[2]
     hi = lo + dense.shape[2] * dense.resolution
     height = float(np.median(traj[:, 2])) if len(traj) else None

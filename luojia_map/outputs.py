@@ -123,10 +123,10 @@ def signals_deferred(redeliver: bool = True) -> Iterator[list[int]]:
         for sig, handler in old.items():
             signal.signal(sig, handler)
         if redeliver:
-            for sig in pending:
-                handler = old[sig]
-                if callable(handler):
-                    handler(sig, None)
+            for n in pending:
+                previous = old[signal.Signals(n)]
+                if callable(previous):
+                    previous(n, None)
 
 
 class OutputDir:

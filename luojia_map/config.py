@@ -61,6 +61,15 @@ class ImuConfig:
     # inflated by estimator.reset_*), and the better fit is kept. 0 = off (always bridge)
     max_clock_offset: float = 1.0  # s; the first scan more than this outside the IMU's time
     # span means unsynchronised clocks: LiDAR-only
+    no_imu_after: float = 1.0  # s; scans for init_time plus this long without one IMU
+    # sample: the recording has none (LiDAR-only). The margin covers an IMU that starts late
+    min_init_samples: int = 10  # IMU samples the rest window needs (FAST-LIO2 averages ~10);
+    # fewer in the whole buffer at initialisation: LiDAR-only
+    gravity_tolerance: float = 0.05  # rest |accel| within this share of `gravity`: an accel
+    # bias along gravity (the ICM-40609 has tens of mg); further off: a unit or scale slip,
+    # fixed by scaling the accelerometer
+    max_scan_lag: int = 20  # scans held waiting for the IMU to pass their end; more (2 s at
+    # 10 Hz): the IMU stopped, process them without it rather than hold scans forever
     extrinsic_t: list[float] = field(default_factory=lambda: [float(v) for v in MID360_T_LI])
     extrinsic_R: list[list[float]] = field(  # noqa: N815 (FAST-LIO2 name)
         default_factory=lambda: [[float(v) for v in row] for row in MID360_R_LI]
@@ -88,13 +97,20 @@ class EstimatorConfig:
     robust_kernel: float = 0.05  # m; Cauchy kernel width on residuals (0 = off, as FAST-LIO2)
     min_residuals: int = 20  # fewer valid planes than this → no update, IMU only
     init_rot_std: float = 0.01  # rad, prior attitude std at start (gravity-aligned)
-    init_vel_std: float = 0.05  # m/s at rest (1.0 when the start is not at rest)
+    init_pos_std: float = 0.001  # m; the first pose is the world origin, by definition: only
+    # a token std (not 0, which would make P singular)
+    init_vel_std: float = 0.05  # m/s at rest
+    init_vel_std_moving: float = 1.0  # m/s when the start is not at rest: the velocity is
+    # unknown, about a walking drone's speed
     init_gyro_bias_std: float = 0.01  # rad/s
     init_accel_bias_std: float = 0.05  # m/s²
     init_gravity_std: float = 0.003  # m/s²
     reset_pos_std: float = 1.0  # m; added in quadrature to the position std at a discontinuity
     reset_vel_std: float = 0.5  # m/s; ... to the velocity std (the velocity itself is kept)
     reset_rot_std: float = 0.02  # rad; ... to the attitude std
+    time_jump: float = 1.0  # s; a scan ending more than this after the previous one is
+    # counted as a time jump (a warning: ten scans missing at 10 Hz; imu.max_gap decides
+    # how the stretch is bridged)
     degenerate_eig: float = 0.01  # a scan is "degenerate" when λmin(HₚᵀHₚ)/N is below this
     degeneracy_guard: bool = True  # withhold the LiDAR's information along world directions
     # whose eigenvalue of the position block of HᵀH, per residual, is below degenerate_eig:
@@ -135,6 +151,8 @@ class OccupancyConfig:
     prob_hit: float = 0.7  # OctoMap's defaults
     prob_miss: float = 0.4
     max_range: float = 40.0  # m; returns beyond this only clear free space up to it
+    queue_depth: int = 4  # scans waiting for the grid's thread: enough to ride out a slow
+    # scan's ray casting, few enough that memory stays flat (each holds a deskewed cloud)
 
 
 @dataclass
@@ -218,9 +236,19 @@ class MapConfig:
             "estimator.reset_pos_std": self.estimator.reset_pos_std,
             "estimator.reset_vel_std": self.estimator.reset_vel_std,
             "estimator.reset_rot_std": self.estimator.reset_rot_std,
+            "estimator.init_pos_std": self.estimator.init_pos_std,
+            "estimator.init_vel_std_moving": self.estimator.init_vel_std_moving,
+            "estimator.time_jump": self.estimator.time_jump,
+            "imu.max_scan_lag": self.imu.max_scan_lag,
+            "imu.min_init_samples": self.imu.min_init_samples,
+            "occupancy.queue_depth": self.occupancy.queue_depth,
         }
         if not 3 <= self.estimator.num_neighbors <= 32:  # a plane needs 3; the k-NN core ≤ 32
             raise ConfigError("config key 'estimator.num_neighbors' must be in 3..32")
+        if not (self.imu.no_imu_after >= 0 and self.imu.gravity_tolerance >= 0):
+            raise ConfigError(
+                "config keys 'imu.no_imu_after', 'imu.gravity_tolerance' must be >= 0"
+            )
         if not self.imu.max_gap >= 0:
             raise ConfigError("config key 'imu.max_gap' is out of range (0 turns it off)")
         if not 0 < self.occupancy.prob_miss < 0.5 < self.occupancy.prob_hit < 1:

@@ -25,6 +25,7 @@ class Densifiable(Protocol):
 
     def to_dense(self) -> DenseGrid: ...
 
+
 _MAX_BINS = 900
 
 

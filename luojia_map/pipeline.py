@@ -185,7 +185,9 @@ def run_odometry(
         "map_points": len(map_pts),
         "init": _init_report(odo, recording if has_msgs else None),
         "timings_ms": _timing_summary(per_scan),
-        "degeneracy": _degeneracy_summary(eigs, cfg.estimator.degenerate_eig, odo.degenerate_axis),
+        "degeneracy": _degeneracy_summary(
+            eigs, cfg.estimator.degenerate_eig, odo.diagnostics.degenerate_axis
+        ),
         "lidar_only": odo.lidar_only,
         "kernels": native.name(),
         "interrupted": interrupted,
@@ -297,7 +299,11 @@ def run_mapping(
         with open_recording(
             input_path, lidar_topic=lidar_topic, imu_topic=imu_topic, imu_units=cfg.imu.units
         ) as rec:
-            background = BackgroundBuilder(occupancy) if occupancy is not None else None
+            background = (
+                BackgroundBuilder(occupancy, cfg.occupancy.queue_depth)
+                if occupancy is not None
+                else None
+            )
             try:
                 res = run_odometry(
                     rec,
@@ -360,7 +366,7 @@ class BackgroundBuilder:
     blocked on the grid (a full queue, the final drain): what the grid added to the run.
     """
 
-    def __init__(self, builder: GridBuilder, depth: int = 4) -> None:
+    def __init__(self, builder: GridBuilder, depth: int) -> None:
         import queue
         import threading
 

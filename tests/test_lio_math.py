@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from luojia_map.config import ImuConfig
 from luojia_map.geometry import so3_exp, so3_log
 from luojia_map.lio.ieskf import (
     ImuNoise,
@@ -222,7 +223,7 @@ def test_static_init_gravity_bias_and_units() -> None:
     bg = np.array([0.003, -0.004, 0.002])
     accel = g_body + rng.normal(0, 0.02, (len(t), 3))
     gyro = bg + rng.normal(0, 0.002, (len(t), 3))
-    res = static_init(t, gyro, accel)
+    res = static_init(t, gyro, accel, ImuConfig())
     assert res.at_rest and not res.warnings
     assert np.max(np.abs(res.gyro_bias - bg)) < 5e-4
     z = res.R0 @ accel[t <= 2.0].mean(axis=0)
@@ -230,12 +231,12 @@ def test_static_init_gravity_bias_and_units() -> None:
     # the world frame has the body's roll and pitch (zero yaw): R0 = Rz(ψ) R_tilt
     assert abs((res.R0 @ R_tilt.T)[2, 2] - 1.0) < 1e-6
     # data in g (driver units) are scaled and flagged
-    res_g = static_init(t, gyro, accel / 9.80665)
+    res_g = static_init(t, gyro, accel / 9.80665, ImuConfig())
     assert res_g.accel_scale == pytest.approx(9.80665, rel=1e-3)
     assert any("looks like g" in w for w in res_g.warnings)
     # a start in motion is detected and falls back with a warning
     moving = accel + np.sin(t * 8.0)[:, None] * 2.0
-    res_m = static_init(t, gyro + np.cos(t * 5)[:, None], moving)
+    res_m = static_init(t, gyro + np.cos(t * 5)[:, None], moving, ImuConfig())
     assert not res_m.at_rest and res_m.window_s == pytest.approx(0.1)
     assert any("does not start at rest" in w for w in res_m.warnings)
 

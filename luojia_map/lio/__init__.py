@@ -6,6 +6,10 @@
 - :mod:`.scan`: preprocessing and backward-propagation undistortion;
 - :mod:`.matching`: point-to-plane residuals against the thinned map;
 - :mod:`.init`: rest initialisation (gravity, biases, units);
+- :mod:`.imu_buffer`: the IMU samples not yet consumed, their gaps and silences;
+- :mod:`.predictor`: the motion prior, chosen once (IMU propagation or constant velocity);
+- :mod:`.fit`: one scan registered under one hypothesis (predict, deskew, downsample, match);
+- :mod:`.diagnostics`: the run's problem counts and warning texts;
 - :mod:`.odometry`: the streaming engine used by :mod:`luojia_map.pipeline`;
 - :mod:`.synthetic`: an analytic box world for tests.
 """

@@ -3,10 +3,11 @@
 FAST-LIO2 averages ~10 IMU samples (0.1 s) and keeps the first IMU frame as the world frame
 (anchors §A.7). The LUOJIA Explorer paper rests for 2 s; we average that window, rotate the
 world so the mean specific force points along +z (a z-up, gravity-aligned world), take the
-mean gyro rate as its bias. A rest reading within 5 % of standard gravity means an
-accelerometer bias along gravity; further off (a g-vs-m/s² slip, a badly scaled driver) the
-accelerometer is scaled so rest reads standard gravity, as FAST-LIO2 always does. A variance test decides whether the window was
-really at rest; if not, a warning is raised and the first ``fallback`` seconds are used.
+mean gyro rate as its bias. A rest reading within ``imu.gravity_tolerance`` (5 %) of standard
+gravity means an accelerometer bias along gravity; further off (a g-vs-m/s² slip, a badly
+scaled driver) the accelerometer is scaled so rest reads standard gravity, as FAST-LIO2 always
+does. A variance test decides whether the window was really at rest; if not, a warning is
+raised and the first ``fallback`` seconds are used.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from luojia_map.config import ImuConfig
+from luojia_map.errors import RecordingError
 from luojia_map.geometry import so3_exp
 
 
@@ -60,24 +63,24 @@ def align_to_z(u: np.ndarray) -> np.ndarray:
     return so3_exp(axis / s * np.arctan2(s, c))
 
 
-def static_init(
-    t: np.ndarray,
-    gyro: np.ndarray,
-    accel: np.ndarray,
-    window: float = 2.0,
-    fallback: float = 0.1,
-    rest_gyro_std: float = 0.05,
-    rest_accel_std: float = 0.3,
-    gravity: float = 9.80665,
-    scale_tolerance: float = 0.05,
-) -> InitResult:
-    """Initialise from the IMU samples (t (N,), gyro (N,3) rad/s, accel (N,3) m/s²)."""
+def static_init(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, cfg: ImuConfig) -> InitResult:
+    """Initialise from the IMU samples (t (N,), gyro (N,3) rad/s, accel (N,3) m/s²).
+
+    ``cfg`` gives the rest window and its fallback, the rest tests, the samples a window
+    needs, standard gravity and the tolerance that tells an accelerometer bias from a scale
+    slip.
+    """
+    window, fallback, gravity = cfg.init_time, cfg.fallback_init_time, cfg.gravity
     t = np.asarray(t, dtype=float)
     warnings: list[str] = []
     sel = t <= t[0] + window
     g_std = float(np.max(np.std(gyro[sel], axis=0)))
     a_std = float(np.max(np.std(accel[sel], axis=0)))
-    at_rest = bool(g_std <= rest_gyro_std and a_std <= rest_accel_std and sel.sum() >= 10)
+    at_rest = bool(
+        g_std <= cfg.rest_gyro_std
+        and a_std <= cfg.rest_accel_std
+        and sel.sum() >= cfg.min_init_samples
+    )
     used = window
     if not at_rest:
         warnings.append(
@@ -86,13 +89,13 @@ def static_init(
         )
         sel = t <= t[0] + fallback
         if sel.sum() < 2:
-            sel = np.arange(len(t)) < min(len(t), 10)
+            sel = np.arange(len(t)) < min(len(t), cfg.min_init_samples)
         used = fallback
     mean_a = accel[sel].mean(axis=0)
     mean_g = gyro[sel].mean(axis=0)
     mag = float(np.linalg.norm(mean_a))
     if mag < 1e-6:
-        raise ValueError("the accelerometer reads zero during initialisation")
+        raise RecordingError("the accelerometer reads zero during initialisation")
     if abs(mag - 1.0) < 0.2:
         warnings.append(
             f"the accelerometer reads {mag:.3f} at rest: it looks like g, not m/s²; scaled"
@@ -101,7 +104,7 @@ def static_init(
     bg = mean_g if at_rest else np.zeros(3)
     # A few % off standard gravity is an accelerometer bias along gravity (the MID-360's
     # ICM-40609 has tens of mg); more is a unit or scale problem, fixed by scaling.
-    if abs(mag - gravity) <= scale_tolerance * gravity:
+    if abs(mag - gravity) <= cfg.gravity_tolerance * gravity:
         scale = 1.0
         ba = mean_a * (1.0 - gravity / mag)
     else:

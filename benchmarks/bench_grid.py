@@ -53,16 +53,16 @@ CORES = ("numpy", "compiled") if _grid_core is not None else ("numpy",)
 
 
 def with_estimator(duration: float, resolution: float, core: str = "auto") -> dict:
-    from luojia_map.pipeline import run_odometry
+    from luojia_map.pipeline import MessageStream, run_odometry
 
     sim = simulate("lab", "gentle", duration, 0)
     msgs = list(sim.messages())  # simulate up front: its ray casting is not mapping time
     timed = TimedGrid(OccupancyGrid(resolution, core=core))
     w, c = time.perf_counter(), time.process_time()
-    res = run_odometry(msgs, grid_builder=timed)
+    res = run_odometry(MessageStream.of(msgs), grid_builder=timed)
     wall, cpu = time.perf_counter() - w, time.process_time() - c
     return {
-        "scans": res.report["scans"],
+        "scans": res.odometry.scans,
         "mapping_wall_s": wall - timed.wall,
         "mapping_cpu_s": cpu - timed.cpu,
         "grid_wall_s": timed.wall,
@@ -70,7 +70,7 @@ def with_estimator(duration: float, resolution: float, core: str = "auto") -> di
         "ratio_wall": timed.wall / (wall - timed.wall),
         "ratio_cpu": timed.cpu / (cpu - timed.cpu),
         "grid_ms_per_scan_median": float(np.median(timed.per_scan_ms)),
-        "stats": timed.grid.exploration_stats(res.report["duration_s"], wall),
+        "stats": timed.grid.exploration_stats(res.odometry.duration_s, wall),
     }
 
 
@@ -79,7 +79,7 @@ def pipeline_modes(duration: float, repeats: int = 3) -> dict[str, list[float]]:
     pipeline's background thread (what ``luojia map`` does), for each core, interleaved,
     ``repeats`` each."""
     from luojia_map.config import MapConfig
-    from luojia_map.pipeline import BackgroundBuilder, run_odometry
+    from luojia_map.pipeline import BackgroundBuilder, MessageStream, run_odometry
 
     msgs = list(simulate("lab", "gentle", duration, 0).messages())
     modes = ["none"] + [f"{where} {core}" for core in CORES for where in ("inline", "background")]
@@ -99,9 +99,9 @@ def pipeline_modes(duration: float, repeats: int = 3) -> dict[str, list[float]]:
                     core=core,
                 )
                 if where == "background":
-                    builder = BackgroundBuilder(builder)
+                    builder = BackgroundBuilder(builder, cfg.occupancy.queue_depth)
             w = time.perf_counter()
-            run_odometry(msgs, cfg, grid_builder=builder)
+            run_odometry(MessageStream.of(msgs), cfg, grid_builder=builder)
             if isinstance(builder, BackgroundBuilder):
                 builder.close()
             times.append(time.perf_counter() - w)

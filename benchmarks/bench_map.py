@@ -38,7 +38,7 @@ cfg = MapConfig().with_overrides(overrides)
 res = run_mapping(bag, out, cfg, force=True)
 from luojia_map.evaluation.methods import peak_memory_mb
 hwm = peak_memory_mb()
-print(json.dumps({"report": res.report, "peak_mb": hwm}))
+print(json.dumps({"report": res.report.to_dict(), "peak_mb": hwm}))
 """
 
 _KISS_CHILD = r"""

@@ -85,18 +85,18 @@ def run_demo(
     write_plan_outputs(plan, out / "plan", pmap, force=force)
     report_progress("plan", 1, 1)
 
-    rep = mapped.report
-    exploration = rep.get("exploration", {})
+    rep, odo = mapped.report, mapped.report.odometry
+    exploration = rep.exploration or {}
     return {
         "out_dir": str(out),
         "recording": str(files["recording"]),
         "map_dir": str(mapped.out_dir),
         "plan_dir": str(out / "plan"),
-        "scans": rep["scans"],
-        "duration_s": rep["duration_s"],
-        "scans_per_s": rep["scans_per_s"],
-        "realtime_factor": rep["realtime_factor"],
-        "map_points": rep["map_points"],
+        "scans": odo.scans,
+        "duration_s": odo.duration_s,
+        "scans_per_s": rep.scans_per_s,
+        "realtime_factor": rep.realtime_factor,
+        "map_points": odo.map_points,
         "ate_rmse_m": scores.ate.rmse,
         "rpe_trans_pct": scores.rpe.trans_pct,
         "explored_volume_m3": exploration.get("explored_volume_m3"),
@@ -107,5 +107,5 @@ def run_demo(
         "plan_duration_s": plan.duration_s,
         "plan_min_clearance_m": plan.min_clearance_m,
         "plan_ms": float(sum(plan.planning_ms.values())),
-        "warnings": list(rep.get("warnings", [])),
+        "warnings": list(odo.warnings),
     }

@@ -1,16 +1,18 @@
 """``luojia map`` as a library call: recording in, trajectory + thinned map + report out.
 
 :func:`run_odometry` drives the streaming estimator (:mod:`luojia_map.lio.odometry`) over a
-:class:`~luojia_map.io.Recording` or any time-ordered iterable of messages (tests and the
-evaluation feed the simulator directly); :func:`run_mapping` adds files: it opens the
-recording, locks the output folder, and writes ``trajectory.tum``, ``map.ply``,
-``report.json``, ``config.toml`` and ``overview.png`` atomically. A Ctrl-C (or SIGTERM,
+:class:`MessageSource`: a :class:`~luojia_map.io.Recording`, or a time-ordered iterable of
+messages wrapped by :meth:`MessageStream.of` (tests feed the simulator directly);
+:func:`run_mapping` adds files: it opens the recording, locks the output folder, and writes
+``trajectory.tum``, ``map.ply``, ``report.json`` (a :class:`~luojia_map.map_report.MapReport`
+built once the run is over), ``config.toml`` and ``overview.png`` atomically. A Ctrl-C (or SIGTERM,
 which the CLI turns into one) stops the scan loop, the outputs for the scans done so far are
 written with ``"interrupted": true``, and :class:`~luojia_map.errors.Interrupted` is raised.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable, Iterable
@@ -25,6 +27,16 @@ from luojia_map.config import MapConfig
 from luojia_map.errors import Interrupted, OutputError, RecordingError
 from luojia_map.geometry import matrix_to_quat
 from luojia_map.lio.odometry import STAGES, LioOdometry, ScanResult
+from luojia_map.map_report import (
+    DegeneracyReport,
+    FinalState,
+    InitReport,
+    InputReport,
+    LocalMapReport,
+    MapReport,
+    OdometryReport,
+    stage_timings,
+)
 from luojia_map.outputs import OutputDir, signals_deferred, write_json_atomic, write_text_atomic
 from luojia_map.types import ImuSample, LidarScan, Trajectory, format_tum
 
@@ -39,34 +51,132 @@ OUTPUT_NAMES = (
 
 Progress = Callable[[int, int, dict], None]
 
+#: The ``imu_topic`` of a :class:`MessageStream`: its IMU samples, if any, are in the stream.
+STREAM_TOPIC = "(in the stream)"
+
 
 class GridBuilder(Protocol):
     def insert_scan(self, origin_world: np.ndarray, points_world: np.ndarray) -> Any: ...
 
 
+class MessageSource(Protocol):
+    """What :func:`run_odometry` reads: the messages and the facts the report needs.
+
+    A :class:`~luojia_map.io.Recording` is one; :meth:`MessageStream.of` makes one of a
+    plain iterable of messages (the simulator, tests, edited streams).
+    """
+
+    @property
+    def imu_topic(self) -> str | None:
+        """The IMU topic read, None when the recording has none (then LiDAR-only)."""
+        ...
+
+    @property
+    def imu_units(self) -> str | None:
+        """The IMU units found ("g", "mps2"), None when not known."""
+        ...
+
+    @property
+    def num_scans(self) -> int:
+        """LiDAR messages expected (0 when not known; for progress only)."""
+        ...
+
+    @property
+    def warnings(self) -> list[str]:
+        """The reader's warnings, read after the messages (they grow while reading)."""
+        ...
+
+    def messages(self) -> Iterable[LidarScan | ImuSample]: ...
+
+
+@dataclass
+class MessageStream:
+    """A time-ordered iterable of messages as a :class:`MessageSource`."""
+
+    stream: Iterable[LidarScan | ImuSample]
+    num_scans: int = 0
+    imu_units: str | None = None
+    imu_topic: str | None = STREAM_TOPIC  # any IMU is in the stream itself
+    warnings: list[str] = field(default_factory=list)
+
+    @classmethod
+    def of(cls, messages: Iterable[LidarScan | ImuSample], num_scans: int = 0) -> MessageStream:
+        """Wrap ``messages`` (IMU samples, if any, interleaved in time order)."""
+        return cls(messages, num_scans=num_scans)
+
+    def messages(self) -> Iterable[LidarScan | ImuSample]:
+        return self.stream
+
+
 @dataclass
 class OdometryResult:
-    """Poses at every scan end plus the map and the report fields of the run."""
+    """Poses at every scan end plus the map and the report of the run."""
 
     trajectory: Trajectory
     map_points: np.ndarray
     map_intensity: np.ndarray
-    report: dict
-    interrupted: bool = False
-    lidar_only: bool = False
-    warnings: list[str] = field(default_factory=list)
+    report: MapReport  # over the scan loop's wall time; no input or exploration
+
+    @property
+    def odometry(self) -> OdometryReport:
+        return self.report.odometry
+
+    @property
+    def interrupted(self) -> bool:
+        return self.report.odometry.interrupted
+
+    @property
+    def lidar_only(self) -> bool:
+        return self.report.odometry.lidar_only
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.report.odometry.warnings
 
 
 @dataclass
 class MapResult:
     out_dir: Path
     paths: dict[str, Path]
-    report: dict
+    report: MapReport
     trajectory: Trajectory
 
 
+class _ScanLog:
+    """What a run keeps of each scan: its pose, stage times and conditioning."""
+
+    def __init__(self) -> None:
+        self.stamps: list[float] = []
+        self._R: list[np.ndarray] = []
+        self._p: list[np.ndarray] = []
+        self.per_scan_ms: list[tuple[float, ...]] = []
+        self.eigs: list[tuple[float, float]] = []
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def add(self, r: ScanResult) -> None:
+        self.stamps.append(r.stamp)
+        self._R.append(r.R)
+        self._p.append(r.p)
+        self.per_scan_ms.append(tuple(r.timings_ms.get(k, 0.0) for k in STAGES))
+        self.eigs.append((r.min_eig, r.min_eig_pos))
+
+    def trajectory(self) -> Trajectory:
+        R = np.array(self._R).reshape(-1, 3, 3)
+        return Trajectory(
+            stamps=np.array(self.stamps, dtype=float),
+            positions=np.array(self._p, dtype=float).reshape(-1, 3),
+            quaternions=matrix_to_quat(R) if len(self) else np.zeros((0, 4)),
+            meta={
+                "frame": "world (z up, gravity aligned, origin at the first pose)",
+                "body": "imu",
+            },
+        )
+
+
 def run_odometry(
-    recording: Any,
+    source: MessageSource,
     config: MapConfig | None = None,
     no_imu: bool = False,
     *,
@@ -77,7 +187,7 @@ def run_odometry(
     total: int | None = None,
     keep_partial_on_interrupt: bool = False,
 ) -> OdometryResult:
-    """Run the estimator over a Recording (``.messages()``) or an iterable of messages.
+    """Run the estimator over a recording or a :class:`MessageStream`.
 
     ``on_scan(result)`` gets every scan's pose and deskewed world points; ``grid_builder``
     gets ``insert_scan(lidar_origin_world, points_world)`` per scan. On KeyboardInterrupt the
@@ -85,42 +195,31 @@ def run_odometry(
     else the interrupt propagates.
     """
     cfg = config or MapConfig()
-    has_msgs = hasattr(recording, "messages")
-    messages: Iterable[LidarScan | ImuSample] = recording.messages() if has_msgs else recording
-    imu_topic = getattr(recording, "imu_topic", "given") if has_msgs else "given"
     pre_warnings: list[str] = []
     use_imu = not no_imu
-    if use_imu and imu_topic is None:
+    if use_imu and source.imu_topic is None:
         use_imu = False
         pre_warnings.append(
             "the recording has no IMU topic: running LiDAR-only (constant velocity)"
         )
     if total is None:
-        total = int(getattr(recording, "num_scans", 0) or 0)
+        total = source.num_scans or 0
     if max_scans is not None:
         total = min(total, max_scans) if total else max_scans
 
     odo = LioOdometry(
         cfg, use_imu=use_imu, keep_points=on_scan is not None or grid_builder is not None
     )
-    stamps: list[float] = []
-    poses_R: list[np.ndarray] = []
-    poses_p: list[np.ndarray] = []
-    per_scan: list[tuple[float, ...]] = []
-    eigs: list[tuple[float, float]] = []
+    log = _ScanLog()
     first_t0: list[float] = []
     interrupted = False
     t_wall = time.perf_counter()
 
     def take(results: list[ScanResult]) -> bool:
         for r in results:
-            if max_scans is not None and len(stamps) >= max_scans:
+            if max_scans is not None and len(log) >= max_scans:
                 return True
-            stamps.append(r.stamp)
-            poses_R.append(r.R)
-            poses_p.append(r.p)
-            per_scan.append(tuple(r.timings_ms.get(k, 0.0) for k in STAGES))
-            eigs.append((r.min_eig, r.min_eig_pos))
+            log.add(r)
             if grid_builder is not None and len(r.points_world):
                 grid_builder.insert_scan(r.origin, r.points_world)
             if on_scan is not None:
@@ -128,19 +227,16 @@ def run_odometry(
             if progress is not None:
                 el = time.perf_counter() - t_wall
                 progress(
-                    len(stamps),
+                    len(log),
                     total,
-                    {
-                        "scans_per_s": len(stamps) / el if el > 0 else 0.0,
-                        "map_points": len(odo.map),
-                    },
+                    {"scans_per_s": len(log) / el if el > 0 else 0.0, "map_points": len(odo.map)},
                 )
-        return max_scans is not None and len(stamps) >= max_scans
+        return max_scans is not None and len(log) >= max_scans
 
     try:
         done = False
         try:
-            for msg in messages:
+            for msg in source.messages():
                 if isinstance(msg, LidarScan) and not first_t0:
                     first_t0.append(msg.t0)
                 if take(odo.push(msg)):
@@ -159,108 +255,49 @@ def run_odometry(
         interrupted = True
     wall = time.perf_counter() - t_wall
 
-    n = len(stamps)
-    R = np.array(poses_R).reshape(-1, 3, 3)
-    traj = Trajectory(
-        stamps=np.array(stamps, dtype=float),
-        positions=np.array(poses_p, dtype=float).reshape(-1, 3),
-        quaternions=matrix_to_quat(R) if n else np.zeros((0, 4)),
-        meta={"frame": "world (z up, gravity aligned, origin at the first pose)", "body": "imu"},
-    )
     map_pts, map_int = odo.map.all_points()
-    duration = (stamps[-1] - first_t0[0]) if n and first_t0 else 0.0
-    rec_warn = list(getattr(recording, "warnings", []) or [])
-    if native.name() == "numpy":
-        pre_warnings.append(
-            "the compiled core (luojia_map._core) is not built: numpy kernels ran, about "
-            "twice as slow; `make setup` builds it"
-        )
-    warnings = pre_warnings + rec_warn + odo.warnings
-    report = {
-        "scans": n,
-        "duration_s": duration,
-        "wall_s": wall,
-        "scans_per_s": n / wall if wall > 0 else 0.0,
-        "realtime_factor": duration / wall if wall > 0 else 0.0,
-        "map_points": len(map_pts),
-        "init": _init_report(odo, recording if has_msgs else None),
-        "timings_ms": _timing_summary(per_scan),
-        "degeneracy": _degeneracy_summary(
-            eigs, cfg.estimator.degenerate_eig, odo.diagnostics.degenerate_axis
+    duration = float(log.stamps[-1] - first_t0[0]) if len(log) and first_t0 else 0.0
+    warnings = pre_warnings + _kernel_warnings() + list(source.warnings or []) + odo.warnings
+    odometry = OdometryReport(
+        scans=len(log),
+        duration_s=duration,
+        map_points=len(map_pts),
+        init=InitReport(imu_units=source.imu_units, result=odo.init),
+        timings_ms=stage_timings(STAGES, log.per_scan_ms),
+        degeneracy=DegeneracyReport.summarise(
+            log.eigs, cfg.estimator.degenerate_eig, odo.diagnostics.degenerate_axis
         ),
-        "lidar_only": odo.lidar_only,
-        "kernels": native.name(),
-        "interrupted": interrupted,
-        "warnings": warnings,
-        "counts": odo.counts,
-        "map": {
-            "voxel_m": cfg.map.voxel,
-            "window_side_m": cfg.map.window_side,
-            "local_points": len(odo.map),
-            "archived_points": odo.map.archived,
-            "tree_rebuilds": odo.map.rebuilds,
-        },
-    }
-    if odo.state is not None and not odo.lidar_only:
-        report["final_state"] = {
-            "gyro_bias": odo.state.bg.tolist(),
-            "accel_bias": odo.state.ba.tolist(),
-            "gravity": odo.state.g.tolist(),
-            "velocity": odo.state.v.tolist(),
-        }
+        lidar_only=odo.lidar_only,
+        kernels=native.name(),
+        interrupted=interrupted,
+        warnings=warnings,
+        counts=odo.counts,
+        map=LocalMapReport(
+            voxel_m=cfg.map.voxel,
+            window_side_m=cfg.map.window_side,
+            local_points=len(odo.map),
+            archived_points=odo.map.archived,
+            tree_rebuilds=odo.map.rebuilds,
+        ),
+        final_state=(
+            FinalState.of(odo.state) if odo.state is not None and not odo.lidar_only else None
+        ),
+    )
     return OdometryResult(
-        trajectory=traj,
+        trajectory=log.trajectory(),
         map_points=map_pts,
         map_intensity=map_int,
-        report=report,
-        interrupted=interrupted,
-        lidar_only=odo.lidar_only,
-        warnings=warnings,
+        report=MapReport(odometry, wall_s=wall),
     )
 
 
-def _init_report(odo: LioOdometry, recording: Any) -> dict:
-    units = getattr(recording, "imu_units", None) if recording is not None else None
-    if odo.init is None:
-        return {"imu_units": units, "lidar_only": True, "gravity_aligned": False}
-    out = odo.init.to_report()
-    out["imu_units"] = units
-    out["gravity_aligned"] = True
-    return out
-
-
-def _timing_summary(per_scan: list[tuple[float, ...]]) -> dict:
-    if not per_scan:
-        return {k: {"median": None, "p95": None} for k in STAGES}
-    arr = np.asarray(per_scan)
-    return {
-        k: {"median": float(np.median(arr[:, i])), "p95": float(np.percentile(arr[:, i], 95))}
-        for i, k in enumerate(STAGES)
-    }
-
-
-def _degeneracy_summary(
-    eigs: list[tuple[float, float]], threshold: float, axis: list[float] | None = None
-) -> dict:
-    """λmin(HᵀH) per scan, summarised; the per-point translation one is scale-free.
-
-    ``axis`` (LioOdometry.degenerate_axis) is the world direction the degenerate scans could
-    not fix, a corridor's axis: a count alone does not say where to expect drift.
-    """
-    arr = np.asarray(eigs, dtype=float).reshape(-1, 2)
-    out: dict[str, Any] = {"threshold": threshold}
-    for i, key in enumerate(("min_eig_hth", "min_eig_pos_per_point")):
-        v = arr[:, i][np.isfinite(arr[:, i])]
-        out[key] = (
-            {"min": float(v.min()), "p5": float(np.percentile(v, 5)), "median": float(np.median(v))}
-            if len(v)
-            else None
-        )
-    v = arr[:, 1]
-    out["degenerate_scans"] = int(np.sum(np.isfinite(v) & (v < threshold)))
-    if axis is not None and out["degenerate_scans"]:
-        out["degenerate_axis_world"] = [round(float(c), 4) for c in axis]
-    return out
+def _kernel_warnings() -> list[str]:
+    if native.name() != "numpy":
+        return []
+    return [
+        "the compiled core (luojia_map._core) is not built: numpy kernels ran, about "
+        "twice as slow; `make setup` builds it"
+    ]
 
 
 def default_out_dir(input_path: str | os.PathLike[str]) -> Path:
@@ -320,40 +357,47 @@ def run_mapping(
                     # stopped by a first Ctrl-C), so a press now is dropped, as while saving.
                     with signals_deferred(redeliver=False):
                         background.close()
-            info = {
-                "path": str(Path(input_path)),
-                "container": getattr(rec, "container", None),
-                "lidar_topic": rec.lidar_topic,
-                "imu_topic": None if no_imu else rec.imu_topic,
-            }
-        if res.report["scans"] == 0:
+            info = InputReport(
+                path=str(Path(input_path)),
+                container=getattr(rec, "container", None),
+                lidar_topic=rec.lidar_topic,
+                imu_topic=None if no_imu else rec.imu_topic,
+            )
+        if res.odometry.scans == 0:
             if res.interrupted:  # nothing to save: keep whatever the folder held before
                 raise Interrupted("interrupted before the first scan; nothing written")
             raise RecordingError(f"{input_path}: no LiDAR scan could be processed")
-        report = dict(res.report)
-        report["input"] = info
-        report["wall_s"] = time.perf_counter() - t_start  # whole run, reading included
-        w = report["wall_s"]
-        report["scans_per_s"] = report["scans"] / w if w > 0 else 0.0
-        report["realtime_factor"] = report["duration_s"] / w if w > 0 else 0.0
-        if occupancy is not None:
-            report["exploration"] = occupancy.report(report["duration_s"], w)
-            if background is not None:
-                # what the grid really added: the estimator's time blocked on its thread
-                waited = background.waited_s
-                report["exploration"]["occupancy_wait_s"] = waited
-                report["exploration"]["occupancy_added_share"] = (
-                    waited / (w - waited) if w > waited else float("nan")
-                )
+        wall = time.perf_counter() - t_start  # the whole run, reading included
+        report = MapReport(
+            res.odometry,
+            wall_s=wall,
+            input=info,
+            exploration=_exploration(occupancy, background, res.odometry.duration_s, wall),
+        )
         # The first Ctrl-C asked for these files, and a run that got this far is complete:
         # a press while saving is dropped rather than leave a half-written set.
         with signals_deferred(redeliver=False):
             paths = _write_outputs(od, res, report, cfg, occupancy)
     if res.interrupted:
         raise Interrupted(
-            f"interrupted after {report['scans']} scans; partial outputs written to {out}"
+            f"interrupted after {report.odometry.scans} scans; partial outputs written to {out}"
         )
     return MapResult(out_dir=out, paths=paths, report=report, trajectory=res.trajectory)
+
+
+def _exploration(
+    occupancy: Any, background: BackgroundBuilder | None, duration: float, wall: float
+) -> dict[str, Any] | None:
+    """The grid's exploration figures over the run, and what its thread added to it."""
+    if occupancy is None:
+        return None
+    figures: dict[str, Any] = dict(occupancy.report(duration, wall))
+    if background is not None:
+        # what the grid really added: the estimator's time blocked on its thread
+        waited = background.waited_s
+        figures["occupancy_wait_s"] = waited
+        figures["occupancy_added_share"] = waited / (wall - waited) if wall > waited else math.nan
+    return figures
 
 
 class BackgroundBuilder:
@@ -361,7 +405,7 @@ class BackgroundBuilder:
 
     The compiled ray caster releases the GIL (numpy does inside its array loops), so on two
     cores the occupancy update of scan k runs while scan k+1 is registered. A bounded queue
-    keeps at most ``depth`` scans waiting (memory stays flat); an error in the worker is
+    keeps at most ``depth`` scans waiting (``occupancy.queue_depth``: memory stays flat); an error in the worker is
     raised again at :meth:`close`. ``waited_s`` is the time the estimator's thread spent
     blocked on the grid (a full queue, the final drain): what the grid added to the run.
     """
@@ -418,7 +462,7 @@ def _occupancy_builder(cfg: MapConfig) -> Any:
 
 
 def _write_outputs(
-    od: OutputDir, res: OdometryResult, report: dict, cfg: MapConfig, occupancy: Any
+    od: OutputDir, res: OdometryResult, report: MapReport, cfg: MapConfig, occupancy: Any
 ) -> dict[str, Path]:
     """Write every output under a staged name, then rename the whole set into place.
 
@@ -445,7 +489,7 @@ def _write_outputs(
         writers["overview.png"] = lambda p: write_overview(
             p, res.map_points, res.trajectory.positions, grid=grid
         )
-    writers["report.json"] = lambda p: write_json_atomic(p, report)
+    writers["report.json"] = lambda p: write_json_atomic(p, report.to_dict())
     for name, write in writers.items():
         try:
             write(od.staged(name))

@@ -350,7 +350,7 @@ def _memory_child(spec: dict) -> dict:
     map`` holds; a "file" run is ``luojia map`` and follows the configuration alone.
     """
     from luojia_map.config import MapConfig
-    from luojia_map.pipeline import _occupancy_builder, run_mapping, run_odometry
+    from luojia_map.pipeline import MessageStream, _occupancy_builder, run_mapping, run_odometry
     from luojia_map.sim import simulate
 
     base = vm_hwm_mb()  # after the imports: the floor every run pays
@@ -373,13 +373,17 @@ def _memory_child(spec: dict) -> dict:
         # The simulator's one-off IMU arrays (~35 MiB of temporaries for 10 min) are the
         # input's cost, not the pipeline's: the mapping peak starts after them.
         reset = reset_peak_rss()
-        rep = run_odometry(sim.messages(), cfg, grid_builder=occupancy, progress=sample).report
+        res = run_odometry(
+            MessageStream.of(sim.messages()), cfg, grid_builder=occupancy, progress=sample
+        )
+        rep = res.report.to_dict()
         occ = occupancy.grid if occupancy is not None else None
         cells = occ.num_known if occ is not None else None
         blocks = occ._nblocks if occ is not None else None
         pool_mb = occ._pool.nbytes / 2**20 if occ is not None else None
     else:
-        rep = run_mapping(spec["input"], spec["out"], cfg, force=True, progress=sample).report
+        mapped = run_mapping(spec["input"], spec["out"], cfg, force=True, progress=sample)
+        rep = mapped.report.to_dict()
         ex = rep.get("exploration")
         cells = ex["occupied_cells"] + ex["free_cells"] if ex else None
         blocks = pool_mb = input_mb = None

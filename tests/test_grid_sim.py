@@ -86,16 +86,16 @@ def test_pipeline_hook_with_estimated_poses() -> None:
 
     sim = sim_mod.simulate("lab", "gentle", 4.0, 0)
     builder = TimedOccupancy(RES)
-    res = pipeline.run_odometry(sim.messages(), grid_builder=builder)
-    assert builder.grid.num_scans == res.report["scans"] >= 30
+    res = pipeline.run_odometry(pipeline.MessageStream.of(sim.messages()), grid_builder=builder)
+    assert builder.grid.num_scans == res.odometry.scans >= 30
     keys, lo = builder.grid.known()
     occ, free = keys[lo >= 0], keys[lo < 0]
     sd = sim.scene.signed_distance((occ - KEY_OFFSET + 0.5) * RES)
     assert (np.abs(sd) <= RES).mean() >= 0.95
     sd_free = sim.scene.signed_distance((free - KEY_OFFSET + 0.5) * RES)
     assert (sd_free < -RES * np.sqrt(3) / 2).mean() <= 5e-4
-    rep = builder.report(res.report["duration_s"], res.report["wall_s"])
+    rep = builder.report(res.odometry.duration_s, res.report.wall_s)
     assert rep["occupancy_time_s"] > 0 and rep["scans"] == builder.grid.num_scans
     assert rep["efficiency_build_m3_per_s"] == pytest.approx(
-        rep["bbox_volume_m3"] / res.report["wall_s"]
+        rep["bbox_volume_m3"] / res.report.wall_s
     )

@@ -8,7 +8,7 @@ import pytest
 from luojia_map.config import MapConfig
 from luojia_map.geometry import umeyama
 from luojia_map.lio.synthetic import synthetic_messages
-from luojia_map.pipeline import run_odometry
+from luojia_map.pipeline import MessageStream, run_odometry
 from luojia_map.sim import simulate
 from luojia_map.types import ImuSample, LidarScan
 
@@ -21,7 +21,7 @@ def ate(est: np.ndarray, gt: np.ndarray) -> float:
 
 def _run(scene: str, profile: str, duration: float, no_imu: bool = False, seed: int = 0):
     sim = simulate(scene, profile, duration, seed=seed)
-    res = run_odometry(sim.messages(), MapConfig(), no_imu=no_imu)
+    res = run_odometry(MessageStream.of(sim.messages()), MapConfig(), no_imu=no_imu)
     gt = sim.ground_truth(res.trajectory.stamps)
     return sim, res, gt
 
@@ -29,21 +29,21 @@ def _run(scene: str, profile: str, duration: float, no_imu: bool = False, seed: 
 @pytest.mark.parametrize("profile", ["gentle", "aggressive"])
 def test_lab_short_flight_accuracy(profile: str) -> None:
     sim, res, gt = _run("lab", profile, 10.0)
-    assert res.report["scans"] == sim.num_scans
+    assert res.odometry.scans == sim.num_scans
     # the stamps are the scan end times of the simulator exactly
     assert np.allclose(res.trajectory.stamps, sim.epoch + sim.scan_end_ns() * 1e-9, atol=1e-6)
     err = ate(res.trajectory.positions, gt.positions)
     assert err < 0.006, f"ATE {err * 100:.2f} cm"  # measured 0.26 / 0.41 cm
     assert np.allclose(res.trajectory.positions[0], 0.0)
-    init = res.report["init"]
-    assert init["at_rest"] and init["gravity_aligned"]
-    assert np.max(np.abs(np.array(init["gyro_bias"]) - sim.gyro_bias)) < 5e-4
-    assert not res.report["lidar_only"] and not res.report["interrupted"]
+    init = res.odometry.init.result
+    assert init is not None and init.at_rest  # gravity aligned at rest
+    assert np.max(np.abs(init.gyro_bias - sim.gyro_bias)) < 5e-4
+    assert not res.lidar_only and not res.interrupted
 
 
 def test_lab_lidar_only_mode() -> None:
     _sim, res, gt = _run("lab", "gentle", 10.0, no_imu=True)
-    assert res.report["lidar_only"] and res.report["init"]["lidar_only"]
+    assert res.lidar_only and res.odometry.init.lidar_only and res.odometry.final_state is None
     err = ate(res.trajectory.positions, gt.positions)
     assert err < 0.01, f"ATE {err * 100:.2f} cm"  # measured 0.28 cm
 
@@ -53,8 +53,9 @@ def test_start_in_flight_falls_back_with_warning() -> None:
     sim = simulate("lab", "aggressive", 8.0, seed=0)
     t_cut = sim.epoch + 3.0
     msgs = (m for m in sim.messages() if (m.t if isinstance(m, ImuSample) else m.t0) >= t_cut)
-    res = run_odometry(msgs, MapConfig())
-    assert not res.report["init"]["at_rest"]
+    res = run_odometry(MessageStream.of(msgs), MapConfig())
+    init = res.odometry.init.result
+    assert init is not None and not init.at_rest
     assert any("does not start at rest" in w for w in res.warnings)
     gt = sim.ground_truth(res.trajectory.stamps)
     err = ate(res.trajectory.positions, gt.positions)
@@ -110,7 +111,7 @@ def _messy_stream():
 def test_messy_input_survives_with_warnings() -> None:
     from luojia_map.lio.synthetic import AnalyticMotion
 
-    res = run_odometry(_messy_stream(), MapConfig())
+    res = run_odometry(MessageStream.of(_messy_stream()), MapConfig())
     w = " | ".join(res.warnings)
     assert "no usable points" in w
     assert "IMU gaps" in w
@@ -120,7 +121,7 @@ def test_messy_input_survives_with_warnings() -> None:
     _R, p = AnalyticMotion().pose(st - 100.0)
     err = ate(res.trajectory.positions, p - p[0])
     assert err < 0.02, f"ATE {err * 100:.2f} cm through the gaps"
-    assert res.report["counts"]["empty_scans"] == 2  # the empty one and the all-blind one
+    assert res.odometry.counts["empty_scans"] == 2  # the empty one and the all-blind one
 
 
 def test_lidar_without_imu_and_imu_without_lidar() -> None:
@@ -131,8 +132,8 @@ def test_lidar_without_imu_and_imu_without_lidar() -> None:
         for m in synthetic_messages(duration=6.0, points_per_scan=3000, seed=4)
         if isinstance(m, LidarScan)
     )
-    res = run_odometry(only_lidar, MapConfig())
-    assert res.lidar_only and res.report["lidar_only"]
+    res = run_odometry(MessageStream.of(only_lidar), MapConfig())
+    assert res.lidar_only and res.report.to_dict()["lidar_only"]
     assert any("no IMU data" in w for w in res.warnings)
     _, p = AnalyticMotion().pose(res.trajectory.stamps - 100.0)
     assert ate(res.trajectory.positions, p - p[0]) < 0.02
@@ -141,8 +142,8 @@ def test_lidar_without_imu_and_imu_without_lidar() -> None:
         for m in synthetic_messages(duration=3.0, points_per_scan=100, seed=5)
         if isinstance(m, ImuSample)
     )
-    res = run_odometry(only_imu, MapConfig())
-    assert res.report["scans"] == 0 and len(res.trajectory) == 0
+    res = run_odometry(MessageStream.of(only_imu), MapConfig())
+    assert res.odometry.scans == 0 and len(res.trajectory) == 0
 
 
 def test_featureless_corridor_is_flagged_degenerate_and_imu_carries() -> None:
@@ -153,10 +154,11 @@ def test_featureless_corridor_is_flagged_degenerate_and_imu_carries() -> None:
     motion = AnalyticMotion(pos_amp=(1.0, 0.3, 0.2), ang_amp=(0.3, 0.1, 0.1))
     msgs = synthetic_messages(duration=7.0, motion=motion, world=world, points_per_scan=3000,
                               seed=6)  # fmt: skip
-    res = run_odometry(list(msgs), MapConfig())
-    deg = res.report["degeneracy"]
-    assert deg["degenerate_scans"] >= 0.8 * res.report["scans"]
-    assert deg["min_eig_pos_per_point"]["median"] < 0.01  # along-axis information ~ 0
+    res = run_odometry(MessageStream.of(list(msgs)), MapConfig())
+    deg = res.odometry.degeneracy
+    assert deg.degenerate_scans >= 0.8 * res.odometry.scans
+    assert deg.min_eig_pos_per_point is not None
+    assert deg.min_eig_pos_per_point.median < 0.01  # along-axis information ~ 0
     assert any("degenerate" in w for w in res.warnings)
     _, p = motion.pose(res.trajectory.stamps - 100.0)
     err = ate(res.trajectory.positions, p - p[0])

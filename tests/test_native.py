@@ -13,7 +13,7 @@ from luojia_map.lio.scan import undistort
 from luojia_map.lio.state import DIM, NavState
 from luojia_map.lio.synthetic import AnalyticMotion
 from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample
-from luojia_map.pipeline import run_odometry
+from luojia_map.pipeline import MessageStream, run_odometry
 from luojia_map.sim import simulate
 
 pytest.importorskip("luojia_map._core", reason="the compiled core is not built (make setup)")
@@ -161,11 +161,11 @@ def test_odometry_is_the_same_with_either_kernels() -> None:
     sim = simulate("lab", "aggressive", 4.0, seed=1)
     msgs = list(sim.messages())
     cfg = MapConfig().with_overrides({"map.single_tree_max": 10**9})
-    fast, ref = _both(lambda: run_odometry(msgs, cfg))
-    assert fast.report["scans"] == ref.report["scans"] > 15
+    fast, ref = _both(lambda: run_odometry(MessageStream.of(msgs), cfg))
+    assert fast.odometry.scans == ref.odometry.scans > 15
     err = np.abs(fast.trajectory.positions - ref.trajectory.positions).max()
     assert err < 1e-5, f"{err:.2e} m"  # measured 1.8e-6
-    assert fast.report.get("kernels") == "compiled" and ref.report.get("kernels") == "numpy"
+    assert fast.odometry.kernels == "compiled" and ref.odometry.kernels == "numpy"
 
 
 @pytest.mark.parametrize("rule", ["mean", "nearest"])

@@ -15,8 +15,9 @@ import open3d as o3d
 import pytest
 
 from luojia_map.config import MapConfig
-from luojia_map.errors import InputError, OutputError
+from luojia_map.errors import ConfigError, InputError, OutputError
 from luojia_map.geometry import umeyama
+from luojia_map.lio.odometry import STAGES
 from luojia_map.pipeline import default_out_dir, run_mapping
 
 REPO = Path(__file__).resolve().parents[1]
@@ -70,6 +71,7 @@ def test_run_mapping_writes_every_output(lab_bag: Path, tmp_path: Path) -> None:
         "interrupted",
     ):
         assert key in rep, key
+    _assert_report_layout(rep)
     assert rep["scans"] == 80 and not rep["interrupted"] and not rep["lidar_only"]
     assert rep["init"]["imu_units"] == "g"  # the simulated driver writes g
     assert set(rep["timings_ms"]["update"]) == {"median", "p95"}
@@ -82,12 +84,75 @@ def test_run_mapping_writes_every_output(lab_bag: Path, tmp_path: Path) -> None:
     assert (out / "overview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the effective config reloads to the same configuration
     assert MapConfig.from_toml(out / "config.toml") == MapConfig()
-    assert res.report["scans"] == 80
+    assert list(res.report.to_dict()) == list(rep)  # what was written, key for key
+    assert res.report.odometry.scans == 80
     # a second run is refused without force and leaves the outputs untouched
     before = (out / "trajectory.tum").read_bytes()
     with pytest.raises(OutputError):
         run_mapping(lab_bag, out, MapConfig())
     assert (out / "trajectory.tum").read_bytes() == before
+
+
+#: report.json's layout (the contract: keys in this order, these value types).
+REPORT_KEYS = {
+    "scans": int,
+    "duration_s": float,
+    "wall_s": float,
+    "scans_per_s": float,
+    "realtime_factor": float,
+    "map_points": int,
+    "init": dict,
+    "timings_ms": dict,
+    "degeneracy": dict,
+    "lidar_only": bool,
+    "kernels": str,
+    "interrupted": bool,
+    "warnings": list,
+    "counts": dict,
+    "map": dict,
+    "final_state": dict,
+    "input": dict,
+    "exploration": dict,
+}
+INIT_KEYS = [
+    "gravity",
+    "gravity_magnitude_measured",
+    "gyro_bias",
+    "accel_bias",
+    "accel_scale",
+    "at_rest",
+    "window_s",
+    "samples",
+    "gyro_std",
+    "accel_std",
+    "imu_units",
+    "gravity_aligned",
+]
+
+
+def _assert_report_layout(rep: dict) -> None:
+    assert list(rep) == list(REPORT_KEYS)
+    for key, kind in REPORT_KEYS.items():
+        assert type(rep[key]) is kind, (key, rep[key])
+    assert list(rep["init"]) == INIT_KEYS
+    assert list(rep["degeneracy"]) == [
+        "threshold",
+        "min_eig_hth",
+        "min_eig_pos_per_point",
+        "degenerate_scans",
+    ]
+    assert list(rep["degeneracy"]["min_eig_hth"]) == ["min", "p5", "median"]
+    assert list(rep["timings_ms"]) == list(STAGES)
+    assert list(rep["map"]) == [
+        "voxel_m",
+        "window_side_m",
+        "local_points",
+        "archived_points",
+        "tree_rebuilds",
+    ]
+    assert list(rep["final_state"]) == ["gyro_bias", "accel_bias", "gravity", "velocity"]
+    assert list(rep["input"]) == ["path", "container", "lidar_topic", "imu_topic"]
+    assert list(rep["exploration"])[-2:] == ["occupancy_wait_s", "occupancy_added_share"]
 
 
 def test_cli_map_default_out_dir_and_options(lab_bag: Path, tmp_path: Path) -> None:
@@ -132,6 +197,39 @@ def test_config_overrides_and_errors() -> None:
     assert "voxel = 0.25" in text and "extrinsic_R" in text
 
 
+def test_config_stream_limits_round_trip_and_old_files_load(tmp_path: Path) -> None:
+    """The estimator's former magic numbers are config keys: written, read back, defaulted."""
+    cfg = MapConfig().with_overrides(
+        {
+            "imu": {"max_scan_lag": 7, "no_imu_after": 0.5, "min_init_samples": 20},
+            "imu.gravity_tolerance": 0.1,
+            "estimator": {"init_pos_std": 0.01, "init_vel_std_moving": 2.0, "time_jump": 0.3},
+            "occupancy.queue_depth": 2,
+        }
+    )
+    path = tmp_path / "c.toml"
+    path.write_text(cfg.to_toml())
+    assert MapConfig.from_toml(path) == cfg
+    old = tmp_path / "old.toml"  # a file written before these keys existed
+    old.write_text("[imu]\ngap = 0.05\n[estimator]\ninit_vel_std = 0.05\n")
+    back = MapConfig.from_toml(old)
+    assert (back.imu.max_scan_lag, back.estimator.init_pos_std, back.occupancy.queue_depth) == (
+        20,
+        0.001,
+        4,
+    )
+    for bad in (
+        {"imu.max_scan_lag": 0},
+        {"imu.min_init_samples": 0},
+        {"imu.no_imu_after": -1.0},
+        {"estimator.init_pos_std": 0.0},
+        {"estimator.time_jump": 0.0},
+        {"occupancy.queue_depth": 0},
+    ):
+        with pytest.raises(ConfigError):
+            MapConfig().with_overrides(bad)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_keeps_what_is_done(lab_bag: Path, tmp_path: Path, sig: signal.Signals) -> None:
     bag = lab_bag
@@ -163,7 +261,7 @@ def test_interrupt_keeps_what_is_done(lab_bag: Path, tmp_path: Path, sig: signal
 def test_reading_error_mid_stream_keeps_scans_before_it() -> None:
     from luojia_map.errors import RecordingError
     from luojia_map.lio.synthetic import synthetic_messages
-    from luojia_map.pipeline import run_odometry
+    from luojia_map.pipeline import MessageStream, run_odometry
     from luojia_map.types import LidarScan
 
     def broken():
@@ -172,11 +270,11 @@ def test_reading_error_mid_stream_keeps_scans_before_it() -> None:
                 raise RecordingError("lab.bag: chunk 7 is corrupt")
             yield m
 
-    res = run_odometry(broken(), MapConfig())
-    assert 28 <= res.report["scans"] <= 30  # the scans stamped before the cut at 3 s
+    res = run_odometry(MessageStream.of(broken()), MapConfig())
+    assert 28 <= res.odometry.scans <= 30  # the scans stamped before the cut at 3 s
     assert any("reading stopped early" in w and "chunk 7" in w for w in res.warnings)
     with pytest.raises(RecordingError):  # nothing read at all: the error stands
-        run_odometry(iter_raise(), MapConfig())
+        run_odometry(MessageStream.of(iter_raise()), MapConfig())
 
 
 def iter_raise():
@@ -188,7 +286,7 @@ def iter_raise():
 
 def test_grid_builder_gets_deskewed_world_points_on_the_surfaces() -> None:
     from luojia_map.lio.synthetic import BoxWorld, synthetic_messages
-    from luojia_map.pipeline import run_odometry
+    from luojia_map.pipeline import MessageStream, run_odometry
 
     class Recorder:
         def __init__(self) -> None:
@@ -200,11 +298,11 @@ def test_grid_builder_gets_deskewed_world_points_on_the_surfaces() -> None:
     world = BoxWorld()
     rec = Recorder()
     res = run_odometry(
-        synthetic_messages(duration=5.0, points_per_scan=2000, seed=2),
+        MessageStream.of(synthetic_messages(duration=5.0, points_per_scan=2000, seed=2)),
         MapConfig(),
         grid_builder=rec,
     )
-    assert len(rec.calls) == res.report["scans"] == 50
+    assert len(rec.calls) == res.odometry.scans == 50
     # axis-aligned faces of the room and the boxes: every deskewed point lies on one of them
     faces = [[] for _ in range(3)]
     for lo, hi in (world.room, *world.boxes):

@@ -19,7 +19,7 @@ from luojia_cli.main import run
 from luojia_map.config import MapConfig
 from luojia_map.geometry import umeyama
 from luojia_map.io import open_recording, write_recording
-from luojia_map.pipeline import OdometryResult, run_odometry
+from luojia_map.pipeline import MessageStream, OdometryResult, run_odometry
 from luojia_map.sim import simulate
 from luojia_map.testing import blind_scans, check_map_folder, drop_imu, only, run_cli
 from luojia_map.types import ImuSample, LidarScan
@@ -53,9 +53,9 @@ def test_scans_all_inside_the_blind_range_survive_with_a_warning(lab) -> None:
     msgs, sim = lab
     n = _scan_count(msgs)
     edited = list(blind_scans(msgs, lambda k, s: 40 <= k < 45))  # 0.5 s of flight, blind
-    res = run_odometry(iter(edited))
+    res = run_odometry(MessageStream.of(edited))
     assert len(res.trajectory) == n  # a pose for every scan, the blind ones too
-    assert res.report["counts"].get("empty_scans") == 5
+    assert res.odometry.counts.get("empty_scans") == 5
     assert any("5 scans had no usable points" in w for w in res.warnings), res.warnings
     ate, worst = _errors(res, sim)
     assert ate < 0.02 and worst < 0.05, (ate, worst)  # the IMU carried the blind half second
@@ -66,7 +66,7 @@ def test_blind_scans_at_the_very_start_survive(lab) -> None:
     """The first scans (the map would start from them) see nothing: still a map, a warning."""
     msgs, sim = lab
     edited = list(blind_scans(msgs, lambda k, s: k < 10))
-    res = run_odometry(iter(edited))
+    res = run_odometry(MessageStream.of(edited))
     assert len(res.trajectory) == _scan_count(msgs)
     assert any("10 scans had no usable points" in w for w in res.warnings), res.warnings
     assert len(res.map_points) > 1000
@@ -83,7 +83,7 @@ def imu_gap(lab) -> tuple[OdometryResult, object, int]:
         isinstance(m, ImuSample) for m in edited
     )
     assert dropped == pytest.approx(200, abs=2)  # 1 s of a 200 Hz IMU
-    return run_odometry(iter(edited)), sim, _scan_count(msgs)
+    return run_odometry(MessageStream.of(edited)), sim, _scan_count(msgs)
 
 
 def test_one_second_imu_gap_survives_with_a_warning(imu_gap) -> None:
@@ -91,7 +91,7 @@ def test_one_second_imu_gap_survives_with_a_warning(imu_gap) -> None:
     assert len(res.trajectory) == n
     gap = [w for w in res.warnings if w.startswith("IMU gaps")]
     assert len(gap) == 1, res.warnings
-    assert res.report["counts"]["imu_gap_intervals"] >= 10  # ten 0.1 s scan intervals
+    assert res.odometry.counts["imu_gap_intervals"] >= 10  # ten 0.1 s scan intervals
     ate, worst = _errors(res, sim)
     assert ate < 0.03 and worst < 0.08, (ate, worst)  # LiDAR-only bridging, then IMU again
 
@@ -123,7 +123,7 @@ def clock_jump(lab) -> tuple[OdometryResult, np.ndarray, int]:
         _shifted(m, JUMP_S) if (m.t0 if isinstance(m, LidarScan) else m.t) >= at else m
         for m in msgs
     ]
-    res = run_odometry(iter(jumped))
+    res = run_odometry(MessageStream.of(jumped))
     true_stamps = res.trajectory.stamps.copy()
     after = true_stamps >= at + JUMP_S - 1e-6
     true_stamps[after] -= JUMP_S
@@ -154,8 +154,8 @@ def test_non_finite_imu_samples_are_dropped_with_a_warning(lab) -> None:
             if k % 50 == 0:  # one sample in 50: a NaN accelerometer axis
                 m = dataclasses.replace(m, accel=np.array([np.nan, 0.0, 9.8]))
         edited.append(m)
-    res = run_odometry(iter(edited))
-    assert res.report["counts"]["imu_non_finite"] == k // 50
+    res = run_odometry(MessageStream.of(edited))
+    assert res.odometry.counts["imu_non_finite"] == k // 50
     assert any("NaN/inf" in w for w in res.warnings), res.warnings
     ate, worst = _errors(res, sim)
     assert ate < 0.02 and worst < 0.05, (ate, worst)
@@ -209,15 +209,16 @@ def corridor() -> tuple[OdometryResult, object, MapConfig]:
         "corridor", "gentle", 25.0, 0, options=SimOptions(imu_noise=False, imu_bias=False)
     )
     cfg = MapConfig().with_overrides({"preprocess.max_range": 8.0, "preprocess.every_nth": 4})
-    return run_odometry(sim.messages(), cfg), sim, cfg
+    return run_odometry(MessageStream.of(sim.messages()), cfg), sim, cfg
 
 
 def test_featureless_corridor_is_reported_degenerate(corridor) -> None:
     res, _, cfg = corridor
-    deg = res.report["degeneracy"]
-    assert deg["threshold"] == cfg.estimator.degenerate_eig
-    assert deg["degenerate_scans"] >= 80, deg  # the stretch past x ≈ 10 m, about 14 s
-    assert deg["min_eig_pos_per_point"]["min"] < cfg.estimator.degenerate_eig
+    deg = res.odometry.degeneracy
+    assert deg.threshold == cfg.estimator.degenerate_eig
+    assert deg.degenerate_scans >= 80, deg  # the stretch past x ≈ 10 m, about 14 s
+    assert deg.min_eig_pos_per_point is not None
+    assert deg.min_eig_pos_per_point.min < cfg.estimator.degenerate_eig
     assert any("degenerate" in w for w in res.warnings), res.warnings
 
 
@@ -236,8 +237,8 @@ def _reported_axis(report: dict) -> np.ndarray | None:
 
 def test_corridor_report_names_the_degenerate_axis(corridor) -> None:
     res, _, _ = corridor
-    axis = _reported_axis(res.report)
-    assert axis is not None, res.report["degeneracy"]
+    axis = _reported_axis(res.report.to_dict())
+    assert axis is not None, res.odometry.degeneracy
     assert abs(axis[0]) > 0.9, axis  # the corridor runs along world x
 
 

@@ -248,7 +248,7 @@ def test_reader_failure_mid_run_keeps_the_scans_before_it(
     _patched_recording(monkeypatch, 30, RecordingError("chunk 3 is corrupt"))
     res = run_mapping(lab_bag, out, force=True)
     rep = check_map_folder(out)
-    assert rep["scans"] == res.report["scans"] == 30
+    assert rep["scans"] == res.report.odometry.scans == 30
     assert any("chunk 3 is corrupt" in w for w in rep["warnings"]), rep["warnings"]
 
 

@@ -63,13 +63,13 @@ def map_command(
             force=force,
             progress=progress,
         )
-    rep = result.report
+    rep, odo = result.report, result.report.odometry
     console.print(
-        f"{rep['scans']} scans in {rep['wall_s']:.1f} s ({rep['scans_per_s']:.1f} scans/s, "
-        f"{rep['realtime_factor']:.1f}x real time), {rep['map_points']} map points"
-        f"{' [LiDAR-only]' if rep['lidar_only'] else ''} -> {result.out_dir}",
+        f"{odo.scans} scans in {rep.wall_s:.1f} s ({rep.scans_per_s:.1f} scans/s, "
+        f"{rep.realtime_factor:.1f}x real time), {odo.map_points} map points"
+        f"{' [LiDAR-only]' if odo.lidar_only else ''} -> {result.out_dir}",
         highlight=False,
         soft_wrap=True,
     )
-    for w in rep["warnings"]:
+    for w in odo.warnings:
         console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)

@@ -58,6 +58,12 @@ class ScanResult:
     timings_ms: dict[str, float] = field(default_factory=dict)
 
 
+def _add_times(total: dict[str, float], more: dict[str, float]) -> None:
+    """Add a fit's stage times (ms) into the scan's: both hypotheses cost time."""
+    for stage, ms in more.items():
+        total[stage] = total.get(stage, 0.0) + ms
+
+
 class LioOdometry:
     """The estimator as a push-style stream (bounded buffers, no file access)."""
 
@@ -243,32 +249,19 @@ class LioOdometry:
         est, diag = self._est, self.diagnostics
         assert est is not None
         first = self.scans_done == 0
-        fit = self._fit(scan, est, None, predictor, first, tm)
+        fit = self._fitter.fit(scan, est, None, predictor, first)
+        _add_times(tm, fit.timings_ms)
         resume = None if first else predictor.silence(est.t, scan.t0, scan.t_end)
         if resume is not None:
             diag.discontinuity(resume - est.t)
             held_start = Estimate(est.x, predictor.held_covariance(est.P), resume)
-            held = self._fit(scan, held_start, resume, predictor, first, tm)
+            held = self._fitter.fit(scan, held_start, resume, predictor, first)
+            _add_times(tm, held.timings_ms)
             if held.score >= fit.score:
                 diag.held(resume, est.t)
                 fit = held
         if fit.gaps is not None:
             diag.imu_gaps(fit.gaps)
-        return fit
-
-    def _fit(
-        self,
-        scan: PreparedScan,
-        start: Estimate,
-        resume: float | None,
-        predictor: Predictor,
-        first: bool,
-        tm: dict[str, float],
-    ) -> Fit:
-        """One hypothesis, its stage times added to ``tm``."""
-        fit = self._fitter.fit(scan, start, resume, predictor, first)
-        for stage, ms in fit.timings_ms.items():
-            tm[stage] = tm.get(stage, 0.0) + ms
         return fit
 
     def _assess(self, fit: Fit) -> tuple[float, float]:

@@ -1,7 +1,8 @@
 """Every parameter of ``luojia map``, with defaults for the Livox MID-360 and its built-in IMU.
 
 The tree is ``MapConfig`` → sections (``preprocess``, ``imu``, ``estimator``, ``map``,
-``lidar_only``, ``output``). A TOML file may set any subset; ``to_toml()`` writes the full,
+``lidar_only``, ``occupancy``, ``output``). A TOML file may set any subset (a key it lacks,
+one added since it was written too, takes the default); ``to_toml()`` writes the full,
 effective configuration so a run can be repeated exactly. Defaults start from FAST-LIO2's
 ``mid360`` config (Xu et al., T-RO 2022) and were then tuned for accuracy on indoor MID-360
 flights (0.2-0.3 m voxels instead of 0.5 m, see each field's comment).
@@ -101,7 +102,7 @@ class EstimatorConfig:
     # a token std (not 0, which would make P singular)
     init_vel_std: float = 0.05  # m/s at rest
     init_vel_std_moving: float = 1.0  # m/s when the start is not at rest: the velocity is
-    # unknown, about a walking drone's speed
+    # unknown, of the order of an indoor flight's speed
     init_gyro_bias_std: float = 0.01  # rad/s
     init_accel_bias_std: float = 0.05  # m/s²
     init_gravity_std: float = 0.003  # m/s²

@@ -67,7 +67,7 @@ def _add_times(total: dict[str, float], more: dict[str, float]) -> None:
 class LioOdometry:
     """The estimator as a push-style stream (bounded buffers, no file access)."""
 
-    def __init__(self, config: MapConfig, use_imu: bool = True, keep_points: bool = True):
+    def __init__(self, config: MapConfig, use_imu: bool = True, keep_points: bool = True) -> None:
         self.cfg = config
         self.keep_points = keep_points  # fill ScanResult.points_world (grid builders need it)
         self.mode = Mode.LIDAR_INERTIAL if use_imu else Mode.LIDAR_ONLY

@@ -97,6 +97,11 @@ class Crashes(Replay):
         return super()._run(sequence, progress)
 
 
+def accuracy_section(md: str) -> str:
+    """The accuracy table of a results.md (the part that must not depend on the executor)."""
+    return md[md.index("<!-- accuracy -->") : md.index("<!-- /accuracy -->")]
+
+
 def write_suite(root: Path, names: list[str], extra: str = "") -> Path:
     """A manifest with one GT flight per name (and a dummy recording file), for runner tests."""
     from test_eval_metrics import _flight

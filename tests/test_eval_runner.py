@@ -12,19 +12,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_eval_fakes import noisy_copy, write_suite
+from test_eval_fakes import accuracy_section, noisy_copy, write_suite
 
 from luojia_cli.main import run
 from luojia_map.errors import InputError, Interrupted, OutputError
 from luojia_map.evaluation.manifest import load_manifest, parse_manifest
 from luojia_map.evaluation.metrics import evaluate
-from luojia_map.evaluation.runner import (
-    RESULTS_JSON,
-    RESULTS_MD,
-    EvalOptions,
-    extract_accuracy_table,
-    run_suite,
-)
+from luojia_map.evaluation.reporting import RESULTS_MD, accuracy_table, markdown_table
+from luojia_map.evaluation.results import RESULTS_JSON
+from luojia_map.evaluation.runner import EvalOptions, run_suite
 from luojia_map.evaluation.trajectory_io import read_tum, write_tum
 
 REPO = Path(__file__).resolve().parents[1]
@@ -47,7 +43,7 @@ def test_suite_scores_cells_and_isolates_a_raising_method(tmp_path: Path) -> Non
     opts = EvalOptions(methods=[REPLAY, "test_eval_fakes:RaisesOnBad"], workers=2, timeout_s=120)
     doc = run_suite(suite, tmp_path / "out", opts)
     cells = _cells(tmp_path / "out")
-    assert [c["status"] for c in doc["cells"]] == ["ok", "ok", "ok", "failed"]
+    assert [c.status for c in doc.cells] == ["ok", "ok", "ok", "failed"]
     bad = cells[("bad-room", "raises")]
     assert "RuntimeError: cannot handle bad-room" in bad["error"]
     assert bad["ate_rmse_m"] is None and bad["trajectory"] is None
@@ -62,9 +58,20 @@ def test_suite_scores_cells_and_isolates_a_raising_method(tmp_path: Path) -> Non
     traj = read_tum(tmp_path / "out" / got["trajectory"])
     assert len(traj) == got["scans"] == got["estimate_poses"]
     md = (tmp_path / "out" / RESULTS_MD).read_text()
-    table = extract_accuracy_table(md)
+    table = accuracy_section(md)
     assert "| bad-room | " in table and "| failed |" in table
     assert f"| lab | {got['ate_rmse_m']:.3f} / " in table
+    # The table as data is what results.md shows; the best cell of a row is its lowest ATE.
+    data = accuracy_table(doc)
+    assert markdown_table(data) in md
+    assert data.columns == ["sequence", "replay", "raises"]
+    assert [r.label for r in data.rows] == ["lab", "bad-room"]
+    assert data.rows[0].cells[0] == f"{got['ate_rmse_m']:.3f} / {got['rpe_trans_pct']:.2f} / " + (
+        f"{got['rpe_rot_deg_per_m']:.3f}"
+    )
+    assert data.rows[1].cells[1] == "failed" and data.rows[1].best is None
+    lab_ates = [cells[("lab", m)]["ate_rmse_m"] for m in ("replay", "raises")]
+    assert data.rows[0].best == int(np.argmin(lab_ates))
     for png in ("summary.png", "plots/lab_overlay.png", "plots/bad-room_errors.png"):
         assert (tmp_path / "out" / png).read_bytes()[:8] == PNG
 
@@ -98,13 +105,15 @@ def test_resume_recomputes_nothing_finished(tmp_path: Path) -> None:
     cells = _cells(out)
     assert cells[("a", "replay")] == first
     assert len(cells) == 4 and all(c["status"] == "ok" for c in cells.values())
+    before = (out / RESULTS_JSON).read_bytes()
     run_suite(suite, out, EvalOptions(methods=[REPLAY, NOISY], resume=True))
     assert len(_calls(tmp_path)) == 8  # nothing ran again
+    assert (out / RESULTS_JSON).read_bytes() == before  # cells read back and written unchanged
     # Asking for one method with another RPE segment: nothing runs, nothing is dropped, and
     # the kept cells are re-scored from their trajectories with the new setting.
     doc = run_suite(suite, out, EvalOptions(methods=[NOISY], resume=True, rpe_delta_m=2.0))
     assert len(_calls(tmp_path)) == 8
-    assert doc["methods"] == ["replay", "noisy"] and len(doc["cells"]) == 4
+    assert doc.methods == ["replay", "noisy"] and len(doc.cells) == 4
     cell = _cells(out)[("a", "replay")]
     gt = read_tum(tmp_path / "a.gt.tum")
     est = read_tum(out / cell["trajectory"])
@@ -162,7 +171,7 @@ def test_dask_local_cluster_gives_the_same_table(tmp_path: Path) -> None:
         run_suite(suite, tmp_path / "dask", opts)
     md_local = (tmp_path / "local" / RESULTS_MD).read_text()
     md_dask = (tmp_path / "dask" / RESULTS_MD).read_text()
-    assert extract_accuracy_table(md_local) == extract_accuracy_table(md_dask)
+    assert accuracy_section(md_local) == accuracy_section(md_dask)
     local, dask = _cells(tmp_path / "local"), _cells(tmp_path / "dask")
     assert local.keys() == dask.keys()
     for k in local:
@@ -278,16 +287,16 @@ def test_interrupt_in_process_raises_interrupted(tmp_path: Path, monkeypatch) ->
     import luojia_map.evaluation.runner as runner
 
     suite = load_manifest(write_suite(tmp_path, ["a", "b"]))
-    real_finish = runner._Run.finish
+    real_finish = runner._SuiteRun.finish
 
-    def finish_then_interrupt(self, seq, label, raw):
-        cell = real_finish(self, seq, label, raw)
-        if seq.name == "a":
+    def finish_then_interrupt(self, task, outcome):
+        cell = real_finish(self, task, outcome)
+        if task.sequence.name == "a":
             self.add(cell)
             raise KeyboardInterrupt
         return cell
 
-    monkeypatch.setattr(runner._Run, "finish", finish_then_interrupt)
+    monkeypatch.setattr(runner._SuiteRun, "finish", finish_then_interrupt)
     with pytest.raises(Interrupted, match="1 finished"):
         run_suite(suite, tmp_path / "out", EvalOptions(methods=[REPLAY]))
     assert list(_cells(tmp_path / "out")) == [("a", "replay")]
@@ -300,7 +309,7 @@ def test_gt_frame_lever_arm_is_not_counted_as_error() -> None:
 
     from luojia_map.evaluation.manifest import Sequence
     from luojia_map.evaluation.metrics import poses_se3
-    from luojia_map.evaluation.runner import to_gt_frame
+    from luojia_map.evaluation.scoring import to_gt_frame
     from luojia_map.geometry import make_pose, matrix_to_quat, quat_to_matrix, so3_exp
     from luojia_map.types import Trajectory
 
@@ -324,11 +333,12 @@ def test_dask_without_scheduler_starts_a_local_cluster(tmp_path: Path) -> None:
     suite = load_manifest(write_suite(tmp_path, ["a"]))
     opts = EvalOptions(methods=[REPLAY, "test_eval_fakes:Crashes"], executor="dask", workers=1)
     doc = run_suite(suite, tmp_path / "out", opts)
-    assert [c["status"] for c in doc["cells"]] == ["ok", "ok"]
-    assert doc["settings"]["executor"] == "dask"
+    assert [c.status for c in doc.cells] == ["ok", "ok"]
+    assert doc.settings.executor == "dask"
     gt = read_tum(tmp_path / "a.gt.tum")
     expected = evaluate(gt, noisy_copy(gt, "areplay", 0.01)).ate.rmse
-    assert abs(doc["cells"][0]["ate_rmse_m"] - expected) < 1e-7
+    assert doc.cells[0].scores is not None
+    assert abs(doc.cells[0].scores.ate_rmse_m - expected) < 1e-7
 
 
 def test_make_synthetic_refuses_to_replace_another_manifest(tmp_path: Path) -> None:

@@ -6,10 +6,12 @@ import json
 from pathlib import Path
 
 import pytest
+from test_eval_fakes import accuracy_section
 
 from luojia_cli.main import run
 from luojia_map.evaluation.manifest import load_manifest
-from luojia_map.evaluation.runner import RESULTS_JSON, RESULTS_MD, extract_accuracy_table
+from luojia_map.evaluation.reporting import RESULTS_MD
+from luojia_map.evaluation.results import RESULTS_JSON
 
 pytest.importorskip("kiss_icp")
 pytest.importorskip("luojia_map.pipeline")
@@ -55,7 +57,7 @@ def test_tiny_suite_local_and_dask_give_identical_tables(tiny_suite: Path, tmp_p
         assert cell["rpe_trans_pct"] == dask[key]["rpe_trans_pct"]
     md_local = (tmp_path / "local" / RESULTS_MD).read_text()
     md_dask = (tmp_path / "dask" / RESULTS_MD).read_text()
-    assert extract_accuracy_table(md_local) == extract_accuracy_table(md_dask)
+    assert accuracy_section(md_local) == accuracy_section(md_dask)
     for name in (
         "summary.png",
         "plots/lab-gentle-s0_overlay.png",
@@ -103,10 +105,10 @@ def test_peer_stamps_and_frames_score_best_at_zero_shift(
     suite = load_manifest(tiny_suite)
     opts = EvalOptions(methods=[method], sequences=["lab-gentle-s0"], plots=False)
     doc = run_suite(suite, tmp_path / "out", opts)
-    cell = doc["cells"][0]
-    assert cell["status"] == "ok", cell.get("error")
-    assert cell["ate_rmse_m"] < 0.05
+    cell = doc.cells[0]
+    assert cell.status == "ok" and cell.scores is not None, cell.error
+    assert cell.scores.ate_rmse_m < 0.05
     gt = read_tum(suite.sequences[0].ground_truth)
-    est = read_tum(tmp_path / "out" / cell["trajectory"])
+    est = read_tum(tmp_path / "out" / cell.trajectory)
     at = {dt: evaluate(gt, est, offset=dt).ate.rmse for dt in (-0.05, 0.0, 0.05)}
     assert at[0.0] < at[-0.05] and at[0.0] < at[0.05], at

@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
+from rich.progress import Progress, TaskID
+from rich.text import Text
 
 from luojia_cli.app import app
 from luojia_cli.common import console, err_console, make_progress
+
+if TYPE_CHECKING:
+    from luojia_map.evaluation.reporting import Table
+    from luojia_map.evaluation.results import CellKey, EvalCell
+    from luojia_map.evaluation.runner import SuiteEvent
 
 
 @app.command("eval")
@@ -58,12 +65,8 @@ def eval_command(
 ) -> None:
     """Evaluate methods on every sequence of a suite (results.json, results.md, plots)."""
     from luojia_map.evaluation.manifest import load_manifest
-    from luojia_map.evaluation.runner import (
-        RESULTS_MD,
-        EvalOptions,
-        extract_accuracy_table,
-        run_suite,
-    )
+    from luojia_map.evaluation.reporting import RESULTS_MD, accuracy_table
+    from luojia_map.evaluation.runner import EvalOptions, run_suite
 
     suite = load_manifest(manifest)
     out = out or Path(f"eval-{suite.name}")
@@ -81,42 +84,68 @@ def eval_command(
         plots=not no_plots,
     )
     bar = make_progress("cells")  # started on the first report, after validation passed
-    task = bar.add_task(f"eval {suite.name}", total=None, rate="")
-    cell_tasks: dict[tuple[str, str], object] = {}
     try:
-
-        def progress(done: int, total: int, info: dict) -> None:
-            if not bar.live.is_started:
-                bar.start()
-            bar.update(task, completed=done, total=total)
-            for key, (scans, n) in info.get("running", {}).items():
-                if key not in cell_tasks:
-                    cell_tasks[key] = bar.add_task(
-                        f"  {key[0]} × {key[1]}", total=n or None, rate=""
-                    )
-                bar.update(cell_tasks[key], completed=scans, total=n or None, rate="scans")
-            if "method" in info:
-                key = (info["sequence"], info["method"])
-                if key in cell_tasks:
-                    bar.remove_task(cell_tasks.pop(key))
-                ate = info.get("ate_rmse_m")
-                what = f"ATE {ate:.3f} m" if isinstance(ate, float) else info["status"]
-                bar.update(task, rate=f"{key[0]} × {key[1]}: {what}")
-                if info["status"] != "ok":
-                    err_console.print(
-                        f"[yellow]{key[0]} × {key[1]}: {info['status']}[/yellow] "
-                        f"{str(info.get('error', ''))[:200]}",
-                        highlight=False,
-                    )
-
-        run_suite(suite, out, opts, progress=progress)
+        results = run_suite(suite, out, opts, progress=_CellsProgress(bar, suite.name))
     finally:
         if bar.live.is_started:  # stopping a bar never shown would print a blank line
             bar.stop()
-    table = extract_accuracy_table((out / RESULTS_MD).read_text()).replace("<!-- accuracy -->", "")
     console.print(
         f"ATE [m] / RPE [%] / RPE [deg/m] per cell; full report in {out / RESULTS_MD}",
         markup=False,
         highlight=False,
     )
-    console.print(table.strip(), highlight=False, markup=False, soft_wrap=True)
+    console.print(render_table(accuracy_table(results)), highlight=False, soft_wrap=True)
+
+
+class _CellsProgress:
+    """The bar of the whole suite, one bar per running cell, a line per failed cell."""
+
+    def __init__(self, bar: Progress, suite: str) -> None:
+        self.bar = bar
+        self.task = bar.add_task(f"eval {suite}", total=None, rate="")
+        self.cell_tasks: dict[CellKey, TaskID] = {}
+
+    def __call__(self, done: int, total: int, event: SuiteEvent) -> None:
+        from luojia_map.evaluation.results import EvalCell
+        from luojia_map.evaluation.runner import CellsRunning
+
+        bar = self.bar
+        if not bar.live.is_started:
+            bar.start()
+        bar.update(self.task, completed=done, total=total)
+        if isinstance(event, CellsRunning):
+            for key, (scans, n) in event.running.items():
+                if key not in self.cell_tasks:
+                    self.cell_tasks[key] = bar.add_task(
+                        f"  {key[0]} × {key[1]}", total=n or None, rate=""
+                    )
+                bar.update(self.cell_tasks[key], completed=scans, total=n or None, rate="scans")
+        elif isinstance(event, EvalCell):
+            self.finished(event)
+
+    def finished(self, cell: EvalCell) -> None:
+        bar, key = self.bar, cell.key
+        if key in self.cell_tasks:
+            bar.remove_task(self.cell_tasks.pop(key))
+        what = f"ATE {cell.scores.ate_rmse_m:.3f} m" if cell.scores else cell.status
+        bar.update(self.task, rate=f"{key[0]} × {key[1]}: {what}")
+        if not cell.ok:
+            err_console.print(
+                f"[yellow]{key[0]} × {key[1]}: {cell.status}[/yellow] "
+                f"{str(cell.error or '')[:200]}",
+                highlight=False,
+            )
+
+
+def render_table(table: Table) -> Text:
+    """The table as results.md writes it, with each row's best cell in bold."""
+    header = [Text(c) for c in table.columns]
+    lines = [_markdown_row(header), Text("|---" * len(table.columns) + "|")]
+    for row in table.rows:
+        cells = [Text(c, style="bold" if i == row.best else "") for i, c in enumerate(row.cells)]
+        lines.append(_markdown_row([Text(row.label), *cells]))
+    return Text("\n").join(lines)
+
+
+def _markdown_row(cells: list[Text]) -> Text:
+    return Text.assemble("| ", Text(" | ").join(cells), " |")

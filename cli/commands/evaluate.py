@@ -45,7 +45,7 @@ def evaluate_command(
     force: Annotated[bool, typer.Option("--force", help="Overwrite files in --out.")] = False,
 ) -> None:
     """Score one trajectory: ATE RMSE (SE(3) Umeyama), RPE %/deg per m, as evo_ape/evo_rpe."""
-    from luojia_map.evaluation.runner import evaluate_files
+    from luojia_map.evaluation.single import evaluate_files
 
     res = evaluate_files(
         trajectory,

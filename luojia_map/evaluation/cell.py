@@ -24,24 +24,92 @@ import tempfile
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import cast
+
+from luojia_map.evaluation.manifest import Sequence
+from luojia_map.evaluation.results import STATUSES, CellStatus, JsonObject
+
+#: on_progress(scans done, scans in the recording), relayed from the child.
+ScanProgress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class CellRequest:
+    """What a cell's process runs: a method (registry name or ``module:Class``) on a sequence."""
+
+    sequence: Sequence
+    method: str
+
+    def to_json(self) -> JsonObject:
+        return {"sequence": self.sequence.to_dict(), "method": self.method}
+
+    @staticmethod
+    def from_json(obj: Mapping[str, object]) -> CellRequest:
+        seq, method = obj["sequence"], obj["method"]
+        if not isinstance(seq, dict) or not isinstance(method, str):
+            raise ValueError("a cell request needs a sequence table and a method name")
+        return CellRequest(Sequence.from_dict(seq), method)
+
+
+@dataclass(frozen=True)
+class CellOutcome:
+    """What a cell's process reported: status, run statistics, and the trajectory when ok.
+
+    The trajectory travels as TUM text, so a remote Dask worker needs no shared folder.
+    """
+
+    status: CellStatus
+    stats: JsonObject = field(default_factory=dict)
+    error: str | None = None
+    traceback: str | None = None
+    tum: str | None = None
+
+    @staticmethod
+    def failed(error: str, wall_s: float | None = None) -> CellOutcome:
+        stats: JsonObject = {} if wall_s is None else {"wall_s": wall_s}
+        return CellOutcome("failed", stats, error=error)
+
+    def to_json(self) -> JsonObject:
+        """The child's result.json (without the trajectory, which is a file beside it)."""
+        obj: JsonObject = {"status": self.status, "stats": self.stats}
+        if self.error is not None:
+            obj["error"] = self.error
+        if self.traceback is not None:
+            obj["traceback"] = self.traceback
+        return obj
+
+    @staticmethod
+    def from_json(obj: Mapping[str, object], tum: str | None) -> CellOutcome:
+        status = obj.get("status")
+        stats = obj.get("stats")
+        error, tb = obj.get("error"), obj.get("traceback")
+        if status == "ok" and tum is None:
+            return CellOutcome.failed("the method's process wrote no trajectory")
+        return CellOutcome(
+            status=cast(CellStatus, status) if status in STATUSES else "failed",
+            stats=cast(JsonObject, stats) if isinstance(stats, dict) else {},
+            error=error if isinstance(error, str) else None,
+            traceback=tb if isinstance(tb, str) and tb else None,
+            tum=tum if status == "ok" else None,
+        )
 
 
 class Children:
     """The child processes one runner started, so it can kill them on SIGINT/SIGTERM."""
 
     def __init__(self) -> None:
-        self._procs: set[subprocess.Popen] = set()
+        self._procs: set[subprocess.Popen[bytes]] = set()
         self._lock = threading.Lock()
         self.stopped = False
 
-    def add(self, proc: subprocess.Popen) -> None:
+    def add(self, proc: subprocess.Popen[bytes]) -> None:
         with self._lock:
             self._procs.add(proc)
 
-    def discard(self, proc: subprocess.Popen) -> None:
+    def discard(self, proc: subprocess.Popen[bytes]) -> None:
         with self._lock:
             self._procs.discard(proc)
 
@@ -64,20 +132,19 @@ def _tail(path: Path, n: int = 1500) -> str:
 
 
 def execute_cell(
-    spec: dict[str, Any],
-    timeout_s: float | None = None,
+    request: CellRequest,
+    timeout_s: float | None,
     children: Children | None = None,
-    on_progress: Callable[[int, int], None] | None = None,
-) -> dict[str, Any]:
-    """Run one cell in a child process and return its raw result.
+    on_progress: ScanProgress | None = None,
+) -> CellOutcome:
+    """Run one cell in a child process and return what it reported.
 
-    ``spec`` = {"sequence": Sequence.to_dict(), "method": spec string}. The result holds
-    ``status`` ("ok" | "failed" | "timeout"), ``stats``, ``error`` and, when ok, the TUM text
-    of the trajectory (so a remote Dask worker needs no shared output folder).
+    ``children`` (local runs) lets the runner kill the child on Ctrl-C; Dask tasks pass None.
+    A child that dies or outlives ``timeout_s`` gives a "failed" or "timeout" outcome.
     """
     work = Path(tempfile.mkdtemp(prefix="luojia-cell-"))
     try:
-        (work / "spec.json").write_text(json.dumps(spec))
+        (work / "spec.json").write_text(json.dumps(request.to_json()))
         env = dict(os.environ)
         # The child must import what the parent can (plug-in methods, a source checkout).
         paths = [p for p in sys.path if p] + env.get("PYTHONPATH", "").split(os.pathsep)
@@ -108,11 +175,11 @@ def execute_cell(
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
-                return {
-                    "status": "timeout",
-                    "error": f"no result after {timeout_s:.0f} s (killed)",
-                    "stats": {"wall_s": time.perf_counter() - t0},
-                }
+                return CellOutcome(
+                    "timeout",
+                    {"wall_s": time.perf_counter() - t0},
+                    error=f"no result after {timeout_s:.0f} s (killed)",
+                )
             finally:
                 if children is not None:
                     children.discard(proc)
@@ -120,25 +187,22 @@ def execute_cell(
         if not result_path.exists():
             how = f"signal {-code}" if code < 0 else f"exit code {code}"
             tail = _tail(work / "log.txt", 400)
-            return {
-                "status": "failed",
-                "error": f"the method's process died ({how})" + (f": {tail}" if tail else ""),
-                "stats": {"wall_s": time.perf_counter() - t0},
-            }
+            return CellOutcome.failed(
+                f"the method's process died ({how})" + (f": {tail}" if tail else ""),
+                wall_s=time.perf_counter() - t0,
+            )
         result = json.loads(result_path.read_text())
         traj = work / "trajectory.tum"
-        if result.get("status") == "ok":
-            result["tum"] = traj.read_text()
-        return result
+        return CellOutcome.from_json(result, traj.read_text() if traj.exists() else None)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
 
 def _wait(
-    proc: subprocess.Popen,
+    proc: subprocess.Popen[bytes],
     timeout_s: float | None,
     progress_file: Path,
-    on_progress: Callable[[int, int], None] | None,
+    on_progress: ScanProgress | None,
 ) -> int:
     """Wait for the child, relaying its scan progress; TimeoutExpired after ``timeout_s``."""
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -186,27 +250,24 @@ def _orphan_watchdog() -> None:
 
 
 def _child(spec_path: Path, work: Path) -> None:
-    from luojia_map.evaluation.manifest import Sequence
+    """The cell's process: run the method, write its trajectory and result.json."""
     from luojia_map.evaluation.methods import resolve_method
     from luojia_map.evaluation.trajectory_io import write_tum
     from luojia_map.outputs import write_json_atomic
 
-    spec = json.loads(spec_path.read_text())
     try:
-        seq = Sequence.from_dict(spec["sequence"])
-        method = resolve_method(spec["method"])
-        res = method.run(seq, progress=_ProgressFile(work / "progress"))
+        request = CellRequest.from_json(json.loads(spec_path.read_text()))
+        res = resolve_method(request.method).run(
+            request.sequence, progress=_ProgressFile(work / "progress")
+        )
         write_tum(work / "trajectory.tum", res.trajectory)
-        out: dict[str, Any] = {"status": "ok", "stats": res.stats}
+        out = CellOutcome("ok", dict(res.stats))
     except BaseException as exc:
         tb = traceback.format_exception(type(exc), exc, exc.__traceback__)
-        out = {
-            "status": "failed",
-            "error": f"{type(exc).__name__}: {exc}",
-            "traceback": "".join(tb[-6:]),
-            "stats": {},
-        }
-    write_json_atomic(work / "result.json", out)
+        out = CellOutcome(
+            "failed", error=f"{type(exc).__name__}: {exc}", traceback="".join(tb[-6:])
+        )
+    write_json_atomic(work / "result.json", out.to_json())
 
 
 if __name__ == "__main__":

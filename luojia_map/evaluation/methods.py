@@ -187,10 +187,9 @@ class LuojiaMethod(Method):
         with open_sequence(sequence, scan_filter=None, imu_units=units) as rec:
             duration = float(rec.duration_s or 0.0)
             result = run_odometry(rec, config, **kwargs)
-        traj = result.trajectory if hasattr(result, "trajectory") else result
-        scans = int(getattr(result, "num_scans", 0) or len(traj))
+        traj = result.trajectory
         traj.meta.setdefault("method", self.name)
-        return traj, scans, duration
+        return traj, len(traj), duration
 
 
 class LuojiaLidarOnlyMethod(LuojiaMethod):
@@ -410,6 +409,11 @@ def method_label(spec: str) -> str:
         return str(resolve_method(spec).name or spec)
     except InputError:
         return spec
+
+
+def setup_of(spec: str) -> str:
+    """How a method is fed and configured, for results.md (a plug-in by its spec)."""
+    return METHODS[spec].setup if spec in METHODS else f"plug-in {spec}"
 
 
 def check_available(specs: list[str]) -> None:

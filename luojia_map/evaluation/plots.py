@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from luojia_map.evaluation.metrics import Evaluation
+from luojia_map.evaluation.results import EvalCell
 from luojia_map.outputs import atomic_path
 from luojia_map.types import Trajectory
 
@@ -80,43 +81,44 @@ def plot_errors(title: str, evals: Mapping[str, Evaluation], path: Path) -> Path
     return _save(fig, path)
 
 
+def _figure_of(cell: EvalCell | None, key: str) -> float:
+    """ATE RMSE or RPE translation of a scored cell, NaN for anything else (no bar)."""
+    if cell is None or not cell.ok or cell.scores is None:
+        return np.nan
+    v = cell.scores.ate_rmse_m if key == "ate_rmse_m" else cell.scores.rpe_trans_pct
+    return float(v) if math.isfinite(v) else np.nan
+
+
 def plot_summary(
-    cells: list[dict[str, Any]], sequences: list[str], methods: list[str], path: Path
+    cells: list[EvalCell], sequences: list[str], methods: list[str], path: Path
 ) -> Path:
     """Grouped bars: ATE RMSE and RPE translation per sequence and method (failures marked)."""
     fig = _figure(max(7.0, 1.2 * len(sequences) + 3), 6.5)
     ax_ate, ax_rpe = fig.subplots(2, 1, sharex=True)
-    by = {(c["sequence"], c["method"]): c for c in cells}
+    by = {c.key: c for c in cells}
     x = np.arange(len(sequences))
     width = 0.8 / max(1, len(methods))
+    figures = (ax_ate, "ate_rmse_m"), (ax_rpe, "rpe_trans_pct")
     for k, m in enumerate(methods):
         c = _COLORS[k % len(_COLORS)]
         xs = x - 0.4 + width * (k + 0.5)
-        for ax, key in ((ax_ate, "ate_rmse_m"), (ax_rpe, "rpe_trans_pct")):
-            vals = []
-            for s in sequences:
-                cell = by.get((s, m), {})
-                v = cell.get(key) if cell.get("status") == "ok" else None
-                vals.append(np.nan if v is None or not math.isfinite(v) else float(v))
+        for ax, key in figures:
+            vals = [_figure_of(by.get((s, m)), key) for s in sequences]
             ax.bar(xs, vals, width, color=c, label=m)
             for xi, s in zip(xs, sequences, strict=True):
-                st = by.get((s, m), {}).get("status")
-                if st in ("failed", "timeout"):
+                cell = by.get((s, m))
+                if cell is not None and cell.status in ("failed", "timeout"):
                     ax.text(  # at the axis bottom in axes units, so a log scale keeps it
                         xi,
                         0.02,
-                        "x" if st == "failed" else "T",
+                        "x" if cell.status == "failed" else "T",
                         ha="center",
                         va="bottom",
                         color=c,
                         transform=ax.get_xaxis_transform(),
                     )
-    for ax, key in ((ax_ate, "ate_rmse_m"), (ax_rpe, "rpe_trans_pct")):
-        vals = [
-            float(c[key])
-            for c in cells
-            if c.get("status") == "ok" and isinstance(c.get(key), int | float) and c[key] > 0
-        ]
+    for ax, key in figures:
+        vals = [v for v in (_figure_of(cell, key) for cell in cells) if v > 0]
         if vals and max(vals) / min(vals) > 30:  # one diverged method would flatten the rest
             ax.set_yscale("log")
     ax_ate.set(ylabel="ATE RMSE [m]", title="Trajectory error per sequence (lower is better)")

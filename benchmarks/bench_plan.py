@@ -38,7 +38,7 @@ def run(scenes: list[str], n: int, seed: int) -> dict:
         scene = get_scene(name)
         t0 = time.perf_counter()
         grid = scene_grid(scene, 0.1, seed=seed)
-        pmap = PlanningMap(grid, PlanConfig().inflate)
+        pmap = PlanningMap(grid, PlanConfig())
         _ = pmap.components
         prep_ms = (time.perf_counter() - t0) * 1e3
         queries = feasible_queries(scene, pmap, n + 1, np.random.default_rng(seed))
@@ -97,8 +97,8 @@ def run(scenes: list[str], n: int, seed: int) -> dict:
 
 def table(report: dict) -> str:
     lines = [
-        "| scene | variant | success | median ms | p95 ms | optim. ms (incl. EDT) | EDT ms | length m | "
-        "true clearance min / median m | max v,a,j ratio |",
+        "| scene | variant | success | median ms | p95 ms | optim. ms (incl. EDT) | EDT ms | "
+        "length m | true clearance min / median m | max v,a,j ratio |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, out in report["scenes"].items():

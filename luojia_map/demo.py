@@ -79,7 +79,7 @@ def run_demo(
 
     report_progress("plan", 0, 1)
     plan_cfg = PlanConfig()
-    pmap = PlanningMap(load_grid(mapped.out_dir, 0.1), plan_cfg.inflate, plan_cfg.unknown)
+    pmap = PlanningMap(load_grid(mapped.out_dir, 0.1), plan_cfg)
     start, goal = _farthest_reachable_goal(mapped.trajectory.positions)
     plan = plan_path(pmap, start, goal, plan_cfg)
     write_plan_outputs(plan, out / "plan", pmap, force=force)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from luojia_cli.main import run
-from luojia_map.errors import PlanningError
+from luojia_map.errors import ConfigError, PlanningError
 from luojia_map.grid.dense import OCCUPIED, UNKNOWN, DenseGrid
 from luojia_map.plan import CSV_HEADER, PlanConfig, PlanningMap, plan_path
 from luojia_map.plan.astar import LatticeSearch
@@ -23,9 +23,14 @@ from luojia_map.plan.costs import (
     pair_collision,
     smoothness,
 )
-from luojia_map.plan.planner import _Objective
+from luojia_map.plan.optimise import Objective
 
 RES = 0.1
+CFG = PlanConfig()
+
+
+def lattice(blocked: np.ndarray, heap_budget: int = CFG.astar_heap_budget) -> LatticeSearch:
+    return LatticeSearch(blocked, heap_budget=heap_budget, max_graph_edges=CFG.max_graph_edges)
 
 
 def numeric_grad(f, Q: np.ndarray, h: float = 1e-6) -> np.ndarray:
@@ -92,7 +97,7 @@ def test_total_cost_gradient(wiggly: np.ndarray) -> None:
     idx = np.arange(3, 11)
     v = np.tile([0.0, 1.0, 0.0], (len(idx), 1))
     pairs = PairSet(idx=idx, p=wiggly[idx] + [0.0, 0.1, 0.0], v=v)
-    obj = _Objective(wiggly, 0.25, cfg, cfg.lambda_collision, pairs)
+    obj = Objective(wiggly, 0.25, cfg, cfg.lambda_collision, pairs)
     x = wiggly[3:-3].ravel()
     f0, g = obj(x)
     num = np.array([(obj(x + h)[0] - obj(x - h)[0]) / 2e-6 for h in np.eye(len(x)) * 1e-6])
@@ -124,8 +129,8 @@ def test_bspline_fit_passes_waypoints_and_derivatives_are_consistent() -> None:
 
 def test_astar_octile_optimal_on_empty_grid_and_detours() -> None:
     blocked = np.zeros((30, 20, 10), bool)
-    s = LatticeSearch(blocked)
-    path, _ = s.search(np.array([0, 0, 0]), np.array([29, 10, 4]))
+    s = lattice(blocked)
+    path, _ = s.search(np.array([0, 0, 0]), np.array([29, 10, 4]), CFG.max_expansions)
     d = np.sort(np.abs([29, 10, 4]))
     octile = d[2] + (math.sqrt(2) - 1) * d[1] + (math.sqrt(3) - math.sqrt(2)) * d[0]
     length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
@@ -133,14 +138,14 @@ def test_astar_octile_optimal_on_empty_grid_and_detours() -> None:
     assert np.abs(np.diff(path, axis=0)).max() == 1  # 26-connected unit steps
     blocked[15, :, :] = True
     blocked[15, 18:, :] = False  # a gap at the far side of the wall
-    s = LatticeSearch(blocked, heap_budget=50)  # forces the compiled Dijkstra path
+    s = lattice(blocked, heap_budget=50)  # forces the compiled Dijkstra path
     assert s.prepare(np.array([0, 0, 0]))
-    path2, reached = s.search(np.array([0, 0, 0]), np.array([29, 0, 0]))
+    path2, reached = s.search(np.array([0, 0, 0]), np.array([29, 0, 0]), CFG.max_expansions)
     assert reached > 1000  # Dijkstra reports every cell it settled
     assert not blocked[tuple(path2.T)].any()
     assert path2[:, 1].max() >= 18
-    ref, _ = LatticeSearch(blocked, heap_budget=10**9).search(
-        np.array([0, 0, 0]), np.array([29, 0, 0])
+    ref, _ = lattice(blocked, heap_budget=10**9).search(
+        np.array([0, 0, 0]), np.array([29, 0, 0]), CFG.max_expansions
     )
     L = lambda p: np.linalg.norm(np.diff(p, axis=0), axis=1).sum()  # noqa: E731
     assert L(path2) == pytest.approx(L(ref), rel=1e-6)
@@ -193,17 +198,18 @@ def check_trajectory(result, pmap: PlanningMap, cfg: PlanConfig) -> None:
     assert speed[0] < 1e-6 and speed[-1] < 1e-6
     # the setpoints are the same curve at 50 Hz
     s = result.samples
-    assert np.allclose(np.diff(s["t"])[:-1], 0.02)
-    assert s["t"][-1] == pytest.approx(sp.duration)
+    assert np.allclose(np.diff(s.t)[:-1], 0.02)
+    assert s.t[-1] == pytest.approx(sp.duration)
 
 
 def test_wall_with_gap_trajectory_is_safe_and_feasible() -> None:
     cfg = PlanConfig()
-    pmap = PlanningMap(wall_with_gap(), cfg.inflate)
+    pmap = PlanningMap(wall_with_gap(), cfg)
     result = plan_path(pmap, [1.0, 1.0, 1.0], [6.0, 1.0, 1.5], cfg)
     check_trajectory(result, pmap, cfg)
     # it must go through the doorway (y in 2.8..3.8 m at the wall)
-    at_wall = result.samples["pos"][np.argmin(np.abs(result.samples["pos"][:, 0] - 3.55))]
+    pos = result.samples.pos
+    at_wall = pos[np.argmin(np.abs(pos[:, 0] - 3.55))]
     assert 2.8 + 0.25 <= at_wall[1] <= 3.8 - 0.25
     assert result.length_m > 5.0
     assert set(result.planning_ms) >= {"search", "optimisation", "reallocation"}
@@ -211,7 +217,7 @@ def test_wall_with_gap_trajectory_is_safe_and_feasible() -> None:
 
 def test_pillar_field_queries_are_safe_and_feasible() -> None:
     cfg = PlanConfig()
-    pmap = PlanningMap(pillar_field(), cfg.inflate)
+    pmap = PlanningMap(pillar_field(), cfg)
     rng = np.random.default_rng(7)
     free = pmap.free_cells()
     done = 0
@@ -225,14 +231,14 @@ def test_pillar_field_queries_are_safe_and_feasible() -> None:
 
 def test_esdf_variant_uses_same_pipeline() -> None:
     cfg = PlanConfig(collision="esdf")
-    pmap = PlanningMap(wall_with_gap(), cfg.inflate)
+    pmap = PlanningMap(wall_with_gap(), cfg)
     result = plan_path(pmap, [1.0, 1.0, 1.0], [6.0, 1.0, 1.5], cfg)
     check_trajectory(result, pmap, cfg)
     assert result.planning_ms["esdf"] > 0
 
 
 def test_planning_errors() -> None:
-    pmap = PlanningMap(wall_with_gap(), 0.3)
+    pmap = PlanningMap(wall_with_gap(), CFG)
     with pytest.raises(PlanningError, match="outside"):
         plan_path(pmap, [-1.0, 1.0, 1.0], [6.0, 1.0, 1.0])
     with pytest.raises(PlanningError, match="inside an obstacle"):
@@ -241,9 +247,21 @@ def test_planning_errors() -> None:
         plan_path(pmap, [1.0, 1.0, 1.0], [3.3, 1.0, 1.0])
     st = wall_with_gap().states.copy()
     st[35, :, :] = OCCUPIED  # close the door
-    closed = PlanningMap(DenseGrid(np.zeros(3), RES, st), 0.3)
+    closed = PlanningMap(DenseGrid(np.zeros(3), RES, st), CFG)
     with pytest.raises(PlanningError, match="unreachable"):
         plan_path(closed, [1.0, 1.0, 1.0], [6.0, 1.0, 1.0])
+
+
+def test_bad_settings_are_one_config_error() -> None:
+    """PlanConfig raises ConfigError (exit code 2) naming the field; plan_path passes it on."""
+    with pytest.raises(ConfigError, match=r"^max_vel must be > 0, got 0$"):
+        PlanConfig(max_vel=0).validate()
+    with pytest.raises(ConfigError, match=r"^inflate must be >= 0, got -0.1$"):
+        plan_path(wall_with_gap(), [1.0, 1.0, 1.0], [6.0, 1.0, 1.0], PlanConfig(inflate=-0.1))
+    with pytest.raises(ConfigError, match="max_speed"):
+        CFG.with_overrides(max_speed=1.0)
+    assert CFG.with_overrides(max_vel=1.5).max_vel == 1.5 and CFG.max_vel == 2.0
+    assert ConfigError("x").exit_code == 2
 
 
 # ------------------------------------------------------------------------------- CLI
@@ -312,7 +330,7 @@ def test_cli_plan_outputs(room_ply, tmp_path) -> None:
     assert json.loads((out / "plan.json").read_text())["max_speed"] <= 1.05
 
 
-def test_cli_exit_codes(room_ply, tmp_path) -> None:
+def test_cli_exit_codes(room_ply, tmp_path, capsys) -> None:
     m = str(room_ply / "room.ply")
     base = ["plan", "--map", m, "--out", str(tmp_path / "x"), "--force"]
     assert run([*base, "--start", "1,1,1", "--goal", "3,1,1.2"]) == 3  # goal in the wall
@@ -323,7 +341,9 @@ def test_cli_exit_codes(room_ply, tmp_path) -> None:
     assert run([*base, "--start", "1,1", "--goal", "5,3,1.2"]) == 2  # malformed
     assert run([*base, "--start", "1,1,1"]) == 2  # no goal
     assert run(["plan", "--map", str(tmp_path / "nope.ply"), "--pairs", "2"]) == 2
+    capsys.readouterr()
     assert run([*base, "--start", "1,1,1", "--goal", "5,3,1.2", "--max-vel", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "error: max_vel must be > 0, got 0.0"
 
 
 def test_cli_pairs_table(room_ply, tmp_path) -> None:
@@ -350,6 +370,7 @@ def test_lbfgs_reaches_the_minimum_of_a_quadratic_and_rosenbrock() -> None:
     res = minimize_lbfgs(
         lambda x: (0.5 * x @ H @ x - b @ x, H @ x - b),
         np.zeros(40),
+        memory=16,
         gtol=1e-9,
         ftol=0,
         max_iter=500,
@@ -361,9 +382,17 @@ def test_lbfgs_reaches_the_minimum_of_a_quadratic_and_rosenbrock() -> None:
         g = np.array([-400 * x[0] * (x[1] - x[0] ** 2) - 2 * (1 - x[0]), 200 * (x[1] - x[0] ** 2)])
         return f, g
 
-    res = minimize_lbfgs(rosen, np.array([-1.2, 1.0]), gtol=1e-8, ftol=0, max_iter=1000)
+    res = minimize_lbfgs(rosen, np.array([-1.2, 1.0]), memory=16, gtol=1e-8, ftol=0, max_iter=1000)
     assert np.allclose(res.x, [1.0, 1.0], atol=1e-5)
-    stop = minimize_lbfgs(rosen, np.array([-1.2, 1.0]), callback=lambda x, it: it >= 3)
+    stop = minimize_lbfgs(
+        rosen,
+        np.array([-1.2, 1.0]),
+        memory=CFG.lbfgs_memory,
+        max_iter=CFG.lbfgs_max_iter,
+        gtol=CFG.lbfgs_gtol,
+        ftol=CFG.lbfgs_ftol,
+        callback=lambda x, it: it >= 3,
+    )
     assert stop.stopped and stop.nit == 3
 
 
@@ -412,7 +441,7 @@ def test_library_api_for_the_demo(tmp_path) -> None:
     paths = write_plan_outputs(result, tmp_path / "demo")
     assert set(paths) == {"csv", "json", "png"}
     rows = np.loadtxt(paths["csv"], delimiter=",", skiprows=1)
-    assert rows.shape[1] == 11 and len(rows) == len(result.samples["t"])
+    assert rows.shape[1] == 11 and len(rows) == len(result.samples.t)
     with pytest.raises(OutputError):
         write_plan_outputs(result, tmp_path / "demo")
     assert json.loads(paths["json"].read_text())["map"]["unknown_cells"] == "free"
@@ -424,7 +453,7 @@ def test_raycast_grid_keeps_unknown_blocked() -> None:
     st = np.full((60, 40, 20), UNKNOWN, np.int8)
     st[5:55, 5:15, 5:15] = FREE  # an L-shaped surveyed corridor; the rest was never seen
     st[40:55, 5:35, 5:15] = FREE
-    pmap = PlanningMap(DenseGrid(np.zeros(3), RES, st), 0.2)
+    pmap = PlanningMap(DenseGrid(np.zeros(3), RES, st), PlanConfig(inflate=0.2))
     assert pmap.unknown_policy == "occupied"
     result = plan_path(pmap, (1.0, 1.0, 1.0), (4.75, 3.0, 1.0), PlanConfig(inflate=0.2))
     assert result.success
@@ -444,9 +473,30 @@ def test_random_queries_avoid_the_unknown_outside_of_a_bare_cloud() -> None:
     room[20:50, 20:50, 10:30] = True
     room[21:49, 21:49, 11:29] = False
     st[room] = OCCUPIED
-    pmap = PlanningMap(DenseGrid(np.zeros(3), RES, st), 0.3)
+    pmap = PlanningMap(DenseGrid(np.zeros(3), RES, st), CFG)
     _, enclosed = pmap.query_region()
     assert enclosed
     queries = random_queries(pmap, 20, np.random.default_rng(0), min_distance=0.5)
     pts = np.array([p for q in queries for p in q])
     assert np.all((pts > [2.0, 2.0, 1.0]) & (pts < [5.0, 5.0, 3.0]))
+
+
+def test_unanswered_query_row_has_empty_figures(tmp_path) -> None:
+    from luojia_map.outputs import OutputDir
+    from luojia_map.plan import write_query_table
+    from luojia_map.plan.outputs import QUERY_COLUMNS, query_row
+
+    msg = "goal (4.00, 5.00, 6.00) is inside an obstacle"
+    row = query_row(3, np.array([1.0, 2.00004, 3.0]), np.array([4.0, 5.0, 6.0]), msg)
+    with OutputDir(tmp_path / "q", ["pairs.csv", "pairs.json"]) as od:
+        write_query_table([row], od, requested=2, extra={"seed": 7})
+    with open(tmp_path / "q" / "pairs.csv", newline="") as fh:
+        assert fh.readline() == ",".join(QUERY_COLUMNS) + "\r\n"
+        fh.seek(0)
+        (got,) = list(csv.DictReader(fh))
+    ends = ["3", "1", "2", "3", "4", "5", "6", "False", msg]  # %.6g, as every figure
+    assert got == dict(zip(QUERY_COLUMNS, ends + [""] * (len(QUERY_COLUMNS) - 9), strict=True))
+    summary = json.loads((tmp_path / "q" / "pairs.json").read_text())
+    assert summary["requested"] == 2 and summary["done"] == 1 and summary["succeeded"] == 0
+    assert summary["success_rate"] == 0.0 and summary["seed"] == 7
+    assert summary["planning_ms"] == {"min": None, "median": None, "p95": None, "max": None}

@@ -19,7 +19,7 @@ sim = pytest.importorskip("luojia_map.sim")
 def run_scene(name: str, n: int, seed: int) -> dict:
     scene = sim.get_scene(name)
     cfg = PlanConfig()
-    pmap = PlanningMap(scene_grid(scene, 0.1, seed=seed), cfg.inflate)
+    pmap = PlanningMap(scene_grid(scene, 0.1, seed=seed), cfg)
     queries = feasible_queries(scene, pmap, n, np.random.default_rng(seed))
     summary = summarise(evaluate_queries(scene, pmap, queries, cfg))
     # true distance >= map clearance - half-diagonal of a cell (surface point -> cell centre)

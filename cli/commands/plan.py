@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from luojia_cli.app import app
 from luojia_cli.common import console, make_progress, parse_xyz
+
+if TYPE_CHECKING:
+    from luojia_map.evaluation.results import JsonValue
+    from luojia_map.plan import QueryRow
 
 
 @app.command("plan")
@@ -64,11 +68,8 @@ def plan_command(
         raise InputError("--pairs draws its own queries: drop --start/--goal")
     if not resolution > 0:
         raise InputError(f"--resolution must be > 0, got {resolution}")
-    try:
-        cfg = PlanConfig(max_vel=max_vel, max_acc=max_acc, max_jerk=max_jerk, inflate=inflate)
-        cfg.validate()
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
+    cfg = PlanConfig(max_vel=max_vel, max_acc=max_acc, max_jerk=max_jerk, inflate=inflate)
+    cfg.validate()
     p0 = parse_xyz(start, "--start") if start is not None else None
     p1 = parse_xyz(goal, "--goal") if goal is not None else None
     names = QUERY_FILES if pairs is not None else PLAN_FILES
@@ -76,10 +77,11 @@ def plan_command(
     with OutputDir(out, names, force=force):
         pass
     grid, kind = load_grid_info(map_path, resolution)
-    pmap = PlanningMap(grid, cfg.inflate, cfg.unknown)
-    extra = {"map_path": str(map_path), "map_kind": kind}
+    pmap = PlanningMap(grid, cfg)
+    extra: dict[str, JsonValue] = {"map_path": str(map_path), "map_kind": kind}
 
     if pairs is None:
+        assert p0 is not None and p1 is not None  # both given: checked above
         result = plan_path(pmap, p0, p1, cfg)
         write_plan_outputs(result, out, pmap, force=force, extra=extra)
         ms = result.planning_ms
@@ -96,13 +98,13 @@ def plan_command(
         )
         return
 
-    queries = random_queries(pmap, pairs, np.random.default_rng(seed))
+    queries = random_queries(pmap, pairs, np.random.default_rng(seed), cfg.pairs_min_distance)
     with OutputDir(out, QUERY_FILES, force=force) as od, make_progress("queries") as bar:
         task = bar.add_task("planning", total=len(queries), rate="")
         ok = [0]
 
-        def progress(done: int, total: int, row: dict) -> None:
-            ok[0] += bool(row.get("success"))
+        def progress(done: int, total: int, row: QueryRow) -> None:
+            ok[0] += row.success
             bar.update(task, completed=done, rate=f"{ok[0]}/{done} ok")
 
         rows, interrupted = run_queries(pmap, queries, cfg, progress=progress)
@@ -110,8 +112,8 @@ def plan_command(
         write_query_table(rows, od, pairs, extra=extra)
     if interrupted:
         raise Interrupted(f"stopped after {len(rows)} of {pairs} queries; saved in {out}")
-    good = [r for r in rows if r.get("success")]
-    med = f"{float(np.median([r['planning_ms'] for r in good])):.0f} ms" if good else "n/a"
+    good = [r.planning_ms for r in rows if r.success and r.planning_ms is not None]
+    med = f"{float(np.median(good)):.0f} ms" if good else "n/a"
     console.print(
         f"{len(good)}/{len(rows)} queries succeeded; median planning {med} -> {out}",
         highlight=False,

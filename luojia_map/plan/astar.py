@@ -31,10 +31,11 @@ class LatticeSearch:
     def __init__(
         self,
         blocked: np.ndarray,
-        heap_budget: int = 6000,
-        max_graph_edges: int = 12_000_000,
+        *,
+        heap_budget: int,
+        max_graph_edges: int,
         labels: np.ndarray | None = None,
-    ):
+    ) -> None:
         self.shape = tuple(int(s) for s in blocked.shape)
         padded = np.pad(blocked.astype(np.uint8), 1, constant_values=1)
         self._pshape = padded.shape
@@ -53,7 +54,7 @@ class LatticeSearch:
         self._free_mask = ~padded.astype(bool).ravel()
         # Component labels (26-connected free regions) let the graph cover only the region
         # a query lives in: a cave tube rather than the whole box around it.
-        self._labels = np.pad(labels.astype(np.int32), 1).ravel() if labels is not None else None
+        self._labels = None if labels is None else np.pad(labels.astype(np.int32), 1).ravel()
         self.heap_budget = heap_budget
         self.max_graph_edges = max_graph_edges
         self._graphs: dict[int, tuple[csr_matrix, np.ndarray, np.ndarray] | None] = {}
@@ -107,7 +108,7 @@ class LatticeSearch:
         return not self._blocked[self._flat(idx)]
 
     def search(
-        self, start: np.ndarray, goal: np.ndarray, max_expansions: int = 3_000_000
+        self, start: np.ndarray, goal: np.ndarray, max_expansions: int
     ) -> tuple[np.ndarray | None, int]:
         """Cell path (K, 3) from start to goal (both included), or None; and the expansions.
 

@@ -14,14 +14,21 @@ import numpy as np
 from luojia_map.errors import InputError, PlanningError
 from luojia_map.plan.config import PlanConfig
 from luojia_map.plan.gridmap import PlanningMap
-from luojia_map.plan.outputs import query_row
+from luojia_map.plan.outputs import QueryRow, query_row
 from luojia_map.plan.planner import plan_path
+
+#: Draws per query before giving up: pairs closer than min_distance are drawn again.
+DRAWS_PER_QUERY = 100
+
+Query = tuple[np.ndarray, np.ndarray]
+#: progress(queries done, queries asked for, the row just done)
+QueryProgress = Callable[[int, int, QueryRow], None]
 
 
 def random_queries(
-    pmap: PlanningMap, n: int, rng: np.random.Generator, min_distance: float = 1.0
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``n`` (start, goal) cell-centre pairs, both free and connected, at least min_distance apart."""
+    pmap: PlanningMap, n: int, rng: np.random.Generator, min_distance: float
+) -> list[Query]:
+    """``n`` (start, goal) cell-centre pairs, free, connected and min_distance apart or more."""
     if n < 1:
         raise InputError(f"--pairs must be >= 1, got {n}")
     label, _ = pmap.query_region()
@@ -29,8 +36,8 @@ def random_queries(
     if len(cells) < 2:
         raise PlanningError("the map has no free region to draw queries from")
     centres = pmap.center_of(cells)
-    out = []
-    for _ in range(100 * n):
+    out: list[Query] = []
+    for _ in range(DRAWS_PER_QUERY * n):
         if len(out) == n:
             break
         a, b = centres[rng.integers(len(centres), size=2)]
@@ -43,12 +50,12 @@ def random_queries(
 
 def run_queries(
     pmap: PlanningMap,
-    queries: Sequence[tuple[np.ndarray, np.ndarray]],
+    queries: Sequence[Query],
     config: PlanConfig,
-    progress: Callable[[int, int, dict], None] | None = None,
-) -> tuple[list[dict], bool]:
+    progress: QueryProgress | None = None,
+) -> tuple[list[QueryRow], bool]:
     """Plan every query; returns (rows, interrupted). Ctrl-C keeps the rows already done."""
-    rows: list[dict] = []
+    rows: list[QueryRow] = []
     try:
         for i, (a, b) in enumerate(queries):
             try:

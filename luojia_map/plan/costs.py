@@ -5,8 +5,9 @@ Paper (LUOJIA Explorer) Eq. 2: J = J_s + J_d + J_c, weighted λ1, λ3, λ2 as in
   (geometric, no ts scaling, as EGO's code does: ts is fixed while optimising);
 - Eq. 4, feasibility: Σ w_v F(V_i) + w_a F(A_i) + w_j F(J_i) on the derivative control
   points (divided by ts^k), F(x) = (‖x‖ - x_max)² beyond the limit, 0 inside: quadratic and
-  continuously differentiable; ω_k = ts^(2k) so each excess counts in metres. Norms, not per-axis values, because the convex hull of the
-  derivative control points then bounds the curve's speed itself;
+  continuously differentiable; ω_k = ts^(2k) so each excess counts in metres. Norms, not
+  per-axis values, because the convex hull of the derivative control points then bounds the
+  curve's speed itself;
 - Eq. 5, collision: Σ_i Σ_j j_c(s_f - (Q_i - p_ij)·v_ij) over {p, v} pairs, with EGO's
   j_c = c³ for 0 < c ≤ s_f and 3 s_f c² - 3 s_f² c + s_f³ beyond (C² at the joins).
 The ESDF baseline replaces the pair distance by a trilinearly interpolated signed distance.

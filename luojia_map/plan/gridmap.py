@@ -14,8 +14,10 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from luojia_map.errors import InputError
 from luojia_map.grid.dense import FREE, OCCUPIED, UNKNOWN, DenseGrid
 from luojia_map.plan.astar import LatticeSearch
+from luojia_map.plan.config import PlanConfig
 
 
 def ball(radius_cells: float) -> np.ndarray:
@@ -30,23 +32,26 @@ class PlanningMap:
     """Occupancy for planning at the grid's resolution, inflated by the vehicle radius.
 
     The map's box edge counts as a wall for the inflation (outside is unknown), so plans
-    keep the same clearance from it. The inflation ball has radius ``inflate/res + 0.5`` cells so that any point of a free
-    cell lies at least ``inflate - 0.37·res`` from every occupied cell centre (a centre-to-
-    centre radius of exactly ``inflate`` would allow ``inflate - 0.87·res``).
+    keep the same clearance from it. The inflation ball has radius ``inflate/res + 0.5``
+    cells so that any point of a free cell lies at least ``inflate - 0.37·res`` from every
+    occupied cell centre (a centre-to-centre radius of exactly ``inflate`` would allow
+    ``inflate - 0.87·res``).
     """
 
-    def __init__(self, grid: DenseGrid, inflate: float, unknown: str = "auto"):
+    def __init__(self, grid: DenseGrid, config: PlanConfig) -> None:
         if grid.states.ndim != 3 or min(grid.states.shape) < 1:
-            raise ValueError("grid must be a non-empty 3-D array")
+            raise InputError("the planning map must be a non-empty 3-D grid")
         self.grid = grid
         self.res = float(grid.resolution)
         self.origin = np.asarray(grid.origin, float)
         self.shape = np.array(grid.states.shape)
-        self.inflate = float(inflate)
+        self.inflate = float(config.inflate)
+        self._search_limits = (config.astar_heap_budget, config.max_graph_edges)
         states = grid.states
+        unknown = config.unknown
         if unknown == "auto":
             unknown = "occupied" if np.any(states == FREE) else "free"
-        self.unknown_policy = unknown
+        self.unknown_policy: str = unknown
         self.occupied = states == OCCUPIED
         blocked = self.occupied | (states == UNKNOWN) if unknown == "occupied" else self.occupied
         self.raw_blocked = blocked
@@ -126,7 +131,13 @@ class PlanningMap:
     @cached_property
     def lattice(self) -> LatticeSearch:
         """The A* searcher over the inflated occupancy (kept so its graph is built once)."""
-        return LatticeSearch(self.blocked, labels=self.components)
+        heap_budget, max_graph_edges = self._search_limits
+        return LatticeSearch(
+            self.blocked,
+            heap_budget=heap_budget,
+            max_graph_edges=max_graph_edges,
+            labels=self.components,
+        )
 
     @cached_property
     def _obstacle_tree(self) -> cKDTree | None:

@@ -18,6 +18,8 @@ import numpy as np
 
 @dataclass
 class LbfgsResult:
+    """Where a solve ended and why."""
+
     x: np.ndarray
     fun: float
     nit: int
@@ -30,13 +32,13 @@ def minimize_lbfgs(
     fun: Callable[[np.ndarray], tuple[float, np.ndarray]],
     x0: np.ndarray,
     *,
-    memory: int = 16,
-    max_iter: int = 200,
-    gtol: float = 1e-2,
-    ftol: float = 1e-7,
+    memory: int,
+    max_iter: int,
+    gtol: float,
+    ftol: float,
     callback: Callable[[np.ndarray, int], bool] | None = None,
 ) -> LbfgsResult:
-    """Minimise a smooth ``fun(x) -> (f, grad)``.
+    """Minimise a smooth ``fun(x) -> (f, grad)``, keeping ``memory`` correction pairs.
 
     Stops when max|grad| < gtol·max(1, max|x|) (EGO's relative g-epsilon), when an
     iteration lowers f by less than ftol·max(|f|, 1), after ``max_iter`` iterations, or when
@@ -71,7 +73,9 @@ def minimize_lbfgs(
         d = -q
         slope = float(g @ d)
         if slope >= 0:  # not a descent direction: restart from steepest descent
-            S.clear(), Y.clear(), rho.clear()
+            S.clear()
+            Y.clear()
+            rho.clear()
             d = -g / max(np.linalg.norm(g), 1e-12)
             slope = float(g @ d)
         step = 1.0
@@ -88,9 +92,11 @@ def minimize_lbfgs(
         s_vec, y_vec = xn - x, gn - g
         sy = float(s_vec @ y_vec)
         if sy > 1e-12 * float(y_vec @ y_vec):
-            S.append(s_vec), Y.append(y_vec), rho.append(1.0 / sy)
+            S.append(s_vec)
+            Y.append(y_vec)
+            rho.append(1.0 / sy)
             if len(S) > memory:
-                S.pop(0), Y.pop(0), rho.pop(0)
+                del S[0], Y[0], rho[0]
         decrease = f - fn
         x, f, g = xn, fn, gn
         it += 1

@@ -5,14 +5,19 @@ from __future__ import annotations
 import csv
 import io
 import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from luojia_map.outputs import OutputDir, atomic_path, write_json_atomic, write_text_atomic
 from luojia_map.plan.gridmap import PlanningMap
-from luojia_map.plan.planner import PlanResult
+from luojia_map.plan.result import PlanResult
+
+if TYPE_CHECKING:
+    from luojia_map.evaluation.results import JsonObject, JsonValue
 
 PLAN_FILES = ("plan.csv", "plan.json", "plan.png")
 QUERY_FILES = ("pairs.csv", "pairs.json")
@@ -42,9 +47,9 @@ QUERY_COLUMNS = (
 
 
 def setpoints_csv(result: PlanResult) -> str:
-    """The 50 Hz setpoints as CSV text with the contract header."""
+    """The setpoints as CSV text with the contract header."""
     s = result.samples
-    table = np.column_stack([s["t"], s["pos"], s["vel"], s["acc"], s["yaw"]])
+    table = np.column_stack([s.t, s.pos, s.vel, s.acc, s.yaw])
     buf = io.StringIO()
     buf.write(CSV_HEADER + "\n")
     np.savetxt(buf, table, delimiter=",", fmt="%.6f")
@@ -59,7 +64,7 @@ def plot_plan(result: PlanResult, pmap: PlanningMap, path: str | os.PathLike[str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    traj = result.samples["pos"] if result.samples else result.path
+    traj = result.samples.pos
     ref = np.vstack([traj, result.path]) if len(result.path) else traj
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
     views = (("top view (x-y)", 0, 1, 2), ("side view (x-z)", 0, 2, 1))
@@ -77,13 +82,10 @@ def plot_plan(result: PlanResult, pmap: PlanningMap, path: str | os.PathLike[str
         )
         if len(result.path):
             ax.plot(result.path[:, a], result.path[:, b], "-", c="tab:green", lw=1, label="A* path")
-        if result.samples:
-            speed = np.linalg.norm(result.samples["vel"], axis=1)
-            sc = ax.scatter(
-                traj[:, a], traj[:, b], c=speed, s=4, cmap="viridis", label="trajectory"
-            )
-            if ax is axes[1]:
-                fig.colorbar(sc, ax=ax, label="speed (m/s)")
+        speed = np.linalg.norm(result.samples.vel, axis=1)
+        sc = ax.scatter(traj[:, a], traj[:, b], c=speed, s=4, cmap="viridis", label="trajectory")
+        if ax is axes[1]:
+            fig.colorbar(sc, ax=ax, label="speed (m/s)")
         for p, mk, name in ((result.start, "o", "start"), (result.goal, "*", "goal")):
             ax.plot(p[a], p[b], mk, c="tab:red", ms=9, label=name)
         ax.set_title(title)
@@ -127,12 +129,27 @@ def _slice_image(pmap: PlanningMap, ref: np.ndarray, a: int, b: int, c: int) -> 
     return img
 
 
+def plan_document(
+    result: PlanResult, pmap: PlanningMap, extra: Mapping[str, JsonValue] | None = None
+) -> JsonObject:
+    """The plan.json object: the result, the map it was planned on, then ``extra``."""
+    doc = result.to_json()
+    doc["map"] = {
+        "resolution": pmap.res,
+        "origin": pmap.origin.tolist(),
+        "shape": pmap.shape.tolist(),
+        "unknown_cells": pmap.unknown_policy,
+    }
+    doc.update(extra or {})
+    return doc
+
+
 def write_plan_outputs(
     result: PlanResult,
     out_dir: str | os.PathLike[str],
     pmap: PlanningMap | None = None,
     force: bool = False,
-    extra: dict[str, Any] | None = None,
+    extra: Mapping[str, JsonValue] | None = None,
 ) -> dict[str, Path]:
     """Write plan.csv (only for a successful plan), plan.json and plan.png atomically.
 
@@ -146,32 +163,76 @@ def write_plan_outputs(
         paths: dict[str, Path] = {}
         if result.success:
             paths["csv"] = write_text_atomic(out.file("plan.csv"), setpoints_csv(result))
-        summary = result.summary()
-        summary["map"] = {
-            "resolution": pmap.res,
-            "origin": pmap.origin.tolist(),
-            "shape": pmap.shape.tolist(),
-            "unknown_cells": pmap.unknown_policy,
-        }
-        if extra:
-            summary.update(extra)
-        paths["json"] = write_json_atomic(out.file("plan.json"), summary)
+        doc = plan_document(result, pmap, extra)
+        paths["json"] = write_json_atomic(out.file("plan.json"), doc)
         plot_plan(result, pmap, out.file("plan.png"))
         paths["png"] = out.file("plan.png")
     return paths
 
 
-def query_row(i: int, start: np.ndarray, goal: np.ndarray, result: PlanResult | str) -> dict:
+@dataclass(frozen=True)
+class QueryRow:
+    """One what-if query: where from and to, and what the planner made of it.
+
+    A query with no answer (PlanningError) has only ``success=False`` and the message; the
+    figures are None.
+    """
+
+    query: int
+    start: tuple[float, float, float]  # rounded to 0.1 mm, as the table shows them
+    goal: tuple[float, float, float]
+    success: bool
+    message: str
+    length_m: float | None = None
+    duration_s: float | None = None
+    max_speed: float | None = None
+    max_acc: float | None = None
+    min_clearance_m: float | None = None
+    planning_ms: float | None = None
+    search_ms: float | None = None
+    optimisation_ms: float | None = None
+    reallocation_ms: float | None = None
+    iterations: int | None = None
+    attempt: str | None = None
+
+    def csv_cells(self) -> list[str | int | bool]:
+        """The row's pairs.csv cells, in QUERY_COLUMNS order ("" for no value)."""
+        values: list[float | int | bool | str | None] = [
+            self.query,
+            *self.start,
+            *self.goal,
+            self.success,
+            self.message,
+            self.length_m,
+            self.duration_s,
+            self.max_speed,
+            self.max_acc,
+            self.min_clearance_m,
+            self.planning_ms,
+            self.search_ms,
+            self.optimisation_ms,
+            self.reallocation_ms,
+            self.iterations,
+            self.attempt,
+        ]
+        return [_cell(v) for v in values]
+
+
+def _rounded(p: np.ndarray) -> tuple[float, float, float]:
+    x, y, z = (round(float(v), 4) for v in p)
+    return (x, y, z)
+
+
+def query_row(i: int, start: np.ndarray, goal: np.ndarray, result: PlanResult | str) -> QueryRow:
     """One row of the what-if table; a string result is the PlanningError message."""
-    row: dict[str, Any] = {"query": i}
-    for name, p in (("start", start), ("goal", goal)):
-        for axis, v in zip("xyz", p, strict=True):
-            row[f"{name}_{axis}"] = round(float(v), 4)
+    a, b = _rounded(start), _rounded(goal)
     if isinstance(result, str):
-        row.update(success=False, message=result)
-        return row
+        return QueryRow(i, a, b, success=False, message=result)
     ms = result.planning_ms
-    row.update(
+    return QueryRow(
+        i,
+        a,
+        b,
         success=bool(result.success),
         message=result.message,
         length_m=result.length_m,
@@ -186,57 +247,61 @@ def query_row(i: int, start: np.ndarray, goal: np.ndarray, result: PlanResult | 
         iterations=result.iterations,
         attempt=result.attempt,
     )
-    return row
 
 
-def summarise_queries(rows: list[dict], requested: int) -> dict[str, Any]:
-    """Success rate, clearance and time statistics over the table's rows."""
-    ok = [r for r in rows if r.get("success")]
+def _stats(values: list[float]) -> JsonObject:
+    v = np.array(values, float)
+    if len(v) == 0:
+        return {"min": None, "median": None, "p95": None, "max": None}
+    return {
+        "min": float(v.min()),
+        "median": float(np.median(v)),
+        "p95": float(np.percentile(v, 95)),
+        "max": float(v.max()),
+    }
 
-    def stats(key: str) -> dict[str, float | None]:
-        v = np.array([r[key] for r in ok if r.get(key) is not None], float)
-        if len(v) == 0:
-            return {"min": None, "median": None, "p95": None, "max": None}
-        return {
-            "min": float(v.min()),
-            "median": float(np.median(v)),
-            "p95": float(np.percentile(v, 95)),
-            "max": float(v.max()),
-        }
+
+def summarise_queries(rows: list[QueryRow], requested: int) -> JsonObject:
+    """pairs.json: success rate, clearance and time statistics over the table's rows."""
+    ok = [r for r in rows if r.success]
+
+    def stats(figure: Callable[[QueryRow], float | None]) -> JsonObject:
+        return _stats([v for v in map(figure, ok) if v is not None])
 
     return {
         "requested": requested,
         "done": len(rows),
         "succeeded": len(ok),
         "success_rate": len(ok) / len(rows) if rows else None,
-        "planning_ms": stats("planning_ms"),
-        "min_clearance_m": stats("min_clearance_m"),
-        "length_m": stats("length_m"),
-        "duration_s": stats("duration_s"),
-        "max_speed": stats("max_speed"),
-        "max_acc": stats("max_acc"),
+        "planning_ms": stats(lambda r: r.planning_ms),
+        "min_clearance_m": stats(lambda r: r.min_clearance_m),
+        "length_m": stats(lambda r: r.length_m),
+        "duration_s": stats(lambda r: r.duration_s),
+        "max_speed": stats(lambda r: r.max_speed),
+        "max_acc": stats(lambda r: r.max_acc),
     }
 
 
 def write_query_table(
-    rows: list[dict], out: OutputDir, requested: int, extra: dict[str, Any] | None = None
+    rows: list[QueryRow],
+    out: OutputDir,
+    requested: int,
+    extra: Mapping[str, JsonValue] | None = None,
 ) -> dict[str, Path]:
     """pairs.csv (one row a query) and pairs.json (the summary), atomically, into ``out``."""
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(QUERY_COLUMNS), extrasaction="ignore")
-    writer.writeheader()
-    for r in rows:
-        writer.writerow({k: _cell(r.get(k)) for k in QUERY_COLUMNS})
+    writer = csv.writer(buf)
+    writer.writerow(QUERY_COLUMNS)
+    writer.writerows(r.csv_cells() for r in rows)
     summary = summarise_queries(rows, requested)
-    if extra:
-        summary.update(extra)
+    summary.update(extra or {})
     return {
         "csv": write_text_atomic(out.file("pairs.csv"), buf.getvalue()),
         "json": write_json_atomic(out.file("pairs.json"), summary),
     }
 
 
-def _cell(v: Any) -> Any:
+def _cell(v: float | int | bool | str | None) -> str | int | bool:
     if isinstance(v, float):
         return "" if not np.isfinite(v) else f"{v:.6g}"
     return "" if v is None else v

@@ -14,11 +14,13 @@ def segment_free(pmap: PlanningMap, a: np.ndarray, B: np.ndarray) -> np.ndarray:
     m = int(np.ceil(length.max() / (pmap.res / 2))) + 1 if len(B) else 1
     frac = np.linspace(0.0, 1.0, m + 1)
     pts = a[None, None, :] + frac[None, :, None] * (B - a)[:, None, :]
-    return ~pmap.is_blocked(pts.reshape(-1, 3)).reshape(len(B), -1).any(axis=1)
+    hit = pmap.is_blocked(pts.reshape(-1, 3)).reshape(len(B), -1)
+    return ~np.asarray(hit.any(axis=1))
 
 
-def shortcut_path(pmap: PlanningMap, path: np.ndarray, window: int = 80) -> np.ndarray:
-    """Greedy line-of-sight pruning: from each kept vertex jump to the farthest visible one."""
+def shortcut_path(pmap: PlanningMap, path: np.ndarray, window: int) -> np.ndarray:
+    """Greedy line-of-sight pruning: from each kept vertex jump to the farthest visible one
+    among the next ``window`` vertices."""
     if len(path) <= 2:
         return path.copy()
     if segment_free(pmap, path[0], path[-1:])[0]:

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from luojia_map.plan.astar import LatticeSearch
 from luojia_map.plan.bspline import UniformBspline
+from luojia_map.plan.config import PlanConfig
 from luojia_map.plan.costs import PairSet
 from luojia_map.plan.gridmap import PlanningMap
 from luojia_map.plan.paths import shortcut_path
@@ -123,22 +123,23 @@ def _plane_cuts(X: np.ndarray, n: np.ndarray, guide: np.ndarray) -> np.ndarray:
 
 
 def make_pairs(
-    run: CollisionRun,
-    spline: UniformBspline,
-    pmap: PlanningMap,
-    search: LatticeSearch,
-    max_expansions: int = 200_000,
+    run: CollisionRun, spline: UniformBspline, pmap: PlanningMap, config: PlanConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """{p, v} pairs (control-point idx, p, v) for one run, or None when no guide path exists."""
+    search = pmap.lattice
     a, b = pmap.index_of(run.before), pmap.index_of(run.after)
     if not (search.is_free(a) and search.is_free(b)):
         return None
-    cells, _ = search.search(a, b, max_expansions=max_expansions)
+    cells, _ = search.search(a, b, max_expansions=config.guide_max_expansions)
     if cells is None:
         return None
     # Line-of-sight pruning turns the lattice staircase into straight legs, so the plane
     # cut I (and the push direction v) does not jitter with the cell steps.
-    guide = shortcut_path(pmap, np.vstack([run.before, pmap.center_of(cells), run.after]))
+    guide = shortcut_path(
+        pmap,
+        np.vstack([run.before, pmap.center_of(cells), run.after]),
+        config.shortcut_window,
+    )
     seg, X, tan = _representatives(run, spline)
     cut = _plane_cuts(X, tan, guide)
     out = cut - X
@@ -155,9 +156,9 @@ def make_pairs(
     march = cut[:, None, :] + frac[:, :, None] * (X - cut)[:, None, :]
     blocked = pmap.is_blocked(march.reshape(-1, 3)).reshape(march.shape[:2])
     first = np.argmax(blocked, axis=1)
-    has = blocked.any(axis=1)
+    has = np.any(blocked, axis=1, keepdims=True)
     p = march[np.arange(len(X)), np.maximum(first - 1, 0)]
-    p = np.where(has[:, None], p, X)
+    p = np.where(has, p, X)
     # Attach pairs to the optimisable control points of each segment (s..s+3), one pair per
     # control point and run: the segment centred nearest it. Without this, a point near a
     # long run holds up to four near-copies of one obstacle while the wall opposite holds

@@ -11,7 +11,7 @@ by the scene's signed distance, which the planner never saw.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,8 +21,14 @@ from luojia_map.plan.config import PlanConfig
 from luojia_map.plan.gridmap import PlanningMap
 from luojia_map.plan.planner import plan_path
 
+if TYPE_CHECKING:
+    from luojia_map.sim.scenes import Scene
 
-def scene_grid(scene: Any, resolution: float = 0.1, seed: int = 0) -> DenseGrid:
+#: One query's figures (a benchmark table row: JSON numbers, strings and the end points).
+SceneRow = dict[str, Any]
+
+
+def scene_grid(scene: Scene, resolution: float = 0.1, seed: int = 0) -> DenseGrid:
     """Occupied cells of a dense surface sampling of ``scene.mesh`` (a bare-cloud map)."""
     import open3d as o3d
 
@@ -34,7 +40,7 @@ def scene_grid(scene: Any, resolution: float = 0.1, seed: int = 0) -> DenseGrid:
 
 
 def feasible_queries(
-    scene: Any,
+    scene: Scene,
     pmap: PlanningMap,
     n: int,
     rng: np.random.Generator,
@@ -61,15 +67,15 @@ def feasible_queries(
 
 
 def evaluate_queries(
-    scene: Any,
+    scene: Scene,
     pmap: PlanningMap,
     queries: list[tuple[np.ndarray, np.ndarray]],
     config: PlanConfig,
-) -> list[dict[str, Any]]:
+) -> list[SceneRow]:
     """Plan every query; per query: success, true-mesh clearance, limits, time, length."""
     rows = []
     for a, b in queries:
-        row: dict[str, Any] = {"start": a.tolist(), "goal": b.tolist()}
+        row: SceneRow = {"start": a.tolist(), "goal": b.tolist()}
         try:
             r = plan_path(pmap, a, b, config)
         except PlanningError as exc:
@@ -101,7 +107,7 @@ def evaluate_queries(
     return rows
 
 
-def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+def summarise(rows: list[SceneRow]) -> dict[str, Any]:
     """Success rate (planner says ok AND the true mesh is never touched), limits, times."""
     n = len(rows)
     planned = [r for r in rows if r.get("success")]

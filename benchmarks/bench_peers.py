@@ -31,7 +31,9 @@ from pathlib import Path  # noqa: E402
 
 from luojia_map.evaluation.manifest import load_manifest  # noqa: E402
 from luojia_map.evaluation.methods import METHODS, resolve_method  # noqa: E402
-from luojia_map.evaluation.runner import RESULTS_MD, EvalOptions, run_suite  # noqa: E402
+from luojia_map.evaluation.reporting import results_markdown  # noqa: E402
+from luojia_map.evaluation.results import EvalCell  # noqa: E402
+from luojia_map.evaluation.runner import EvalOptions, SuiteEvent, run_suite  # noqa: E402
 from luojia_map.evaluation.synthetic import make_synthetic  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -99,21 +101,19 @@ def main(argv: list[str] | None = None) -> int:
 
     if not args.speed_only:
 
-        def progress(done: int, total: int, info: dict) -> None:
-            if "method" in info:
-                ate = info.get("ate_rmse_m")
-                shown = f"ATE {ate:.3f} m" if isinstance(ate, float) else info["status"]
-                print(
-                    f"[{done}/{total}] {info['sequence']} x {info['method']}: {shown}", flush=True
-                )
+        def progress(done: int, total: int, event: SuiteEvent) -> None:
+            if isinstance(event, EvalCell):
+                sc = event.scores
+                shown = f"ATE {sc.ate_rmse_m:.3f} m" if sc else event.status
+                print(f"[{done}/{total}] {event.sequence} x {event.method}: {shown}", flush=True)
 
         opts = EvalOptions(
             methods=methods, workers=args.workers, resume=args.resume, force=not args.resume
         )
         t1 = time.perf_counter()
-        run_suite(load_manifest(manifest), args.out, opts, progress=progress)
+        results = run_suite(load_manifest(manifest), args.out, opts, progress=progress)
         print(f"evaluated in {time.perf_counter() - t1:.0f} s\n")
-        print((args.out / RESULTS_MD).read_text())
+        print(results_markdown(results))
     if args.repeats > 0:
         print(speed_ratio(manifest, args.speed_sequence, args.repeats), flush=True)
     return 0

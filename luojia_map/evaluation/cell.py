@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import cast
 
 from luojia_map.evaluation.manifest import Sequence
-from luojia_map.evaluation.results import STATUSES, CellStatus, JsonObject
+from luojia_map.evaluation.results import STATUSES, CellStatus, JsonObject, with_failure
 
 #: on_progress(scans done, scans in the recording), relayed from the child.
 ScanProgress = Callable[[int, int], None]
@@ -74,12 +74,9 @@ class CellOutcome:
 
     def to_json(self) -> JsonObject:
         """The child's result.json (without the trajectory, which is a file beside it)."""
-        obj: JsonObject = {"status": self.status, "stats": self.stats}
-        if self.error is not None:
-            obj["error"] = self.error
-        if self.traceback is not None:
-            obj["traceback"] = self.traceback
-        return obj
+        return with_failure(
+            {"status": self.status, "stats": self.stats}, self.error, self.traceback
+        )
 
     @staticmethod
     def from_json(obj: Mapping[str, object], tum: str | None) -> CellOutcome:

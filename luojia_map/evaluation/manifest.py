@@ -9,20 +9,37 @@ config ignores nested typos; peers.md).
 from __future__ import annotations
 
 import os
+import sys
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from luojia_map.errors import InputError
+from luojia_map.evaluation.metrics import DEFAULT_MAX_DIFF, DEFAULT_RPE_DELTA_M
 from luojia_map.evaluation.trajectory_io import FORMATS
 from luojia_map.sensors import MID360_T_LI
 
-try:  # Python 3.11+
+if sys.version_info >= (3, 11):
     import tomllib
-except ModuleNotFoundError:  # pragma: no cover - 3.10
-    import tomli as tomllib  # type: ignore[no-redef]
+else:  # pragma: no cover - 3.10
+    import tomli as tomllib
 
 PathLike = str | os.PathLike[str]
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+IDENTITY_Q: Quat = (0.0, 0.0, 0.0, 1.0)
+
+
+def _vec3(values: Iterable[float]) -> Vec3:
+    x, y, z = (float(v) for v in values)
+    return (x, y, z)
+
+
+def _quat(values: Iterable[float]) -> Quat:
+    x, y, z, w = (float(v) for v in values)
+    return (x, y, z, w)
+
 
 _SEQ_KEYS = {
     "name",
@@ -60,12 +77,12 @@ class Sequence:
     config: dict[str, Any] = field(default_factory=dict)
     #: LiDAR origin in the IMU (body) frame and the LiDAR→IMU rotation (qx, qy, qz, qw), used
     #: to bring LiDAR-only peers' poses into the body frame the ground truth is given in.
-    extrinsic_t_li: tuple[float, float, float] = tuple(float(v) for v in MID360_T_LI)  # type: ignore[assignment]
-    extrinsic_q_li: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    extrinsic_t_li: Vec3 = field(default_factory=lambda: _vec3(MID360_T_LI))
+    extrinsic_q_li: Quat = IDENTITY_Q
     #: The frame the ground truth tracks, as a pose in the IMU frame (T_IG; None: the IMU
     #: itself). Estimates are moved there before scoring: P_G = P_I · T_IG.
-    gt_frame_t_i: tuple[float, float, float] | None = None
-    gt_frame_q_i: tuple[float, float, float, float] | None = None
+    gt_frame_t_i: Vec3 | None = None
+    gt_frame_q_i: Quat | None = None
     max_scans: int | None = None
     sim: dict[str, Any] | None = None
 
@@ -81,10 +98,10 @@ class Sequence:
         d = dict(d)
         for k in ("path", "ground_truth", "gt_stamps"):
             d[k] = None if d.get(k) is None else Path(d[k])
-        d["extrinsic_t_li"] = tuple(d.get("extrinsic_t_li", MID360_T_LI))
-        d["extrinsic_q_li"] = tuple(d.get("extrinsic_q_li", (0.0, 0.0, 0.0, 1.0)))
-        for k in ("gt_frame_t_i", "gt_frame_q_i"):
-            d[k] = None if d.get(k) is None else tuple(d[k])
+        d["extrinsic_t_li"] = _vec3(d.get("extrinsic_t_li", MID360_T_LI))
+        d["extrinsic_q_li"] = _quat(d.get("extrinsic_q_li", IDENTITY_Q))
+        d["gt_frame_t_i"] = None if d.get("gt_frame_t_i") is None else _vec3(d["gt_frame_t_i"])
+        d["gt_frame_q_i"] = None if d.get("gt_frame_q_i") is None else _quat(d["gt_frame_q_i"])
         return Sequence(**d)
 
 
@@ -95,8 +112,8 @@ class Suite:
     name: str
     path: Path | None
     sequences: list[Sequence]
-    rpe_delta_m: float = 1.0
-    max_diff: float = 0.01
+    rpe_delta_m: float = DEFAULT_RPE_DELTA_M
+    max_diff: float = DEFAULT_MAX_DIFF
 
     def sequence(self, name: str) -> Sequence:
         for s in self.sequences:
@@ -105,11 +122,11 @@ class Suite:
         raise InputError(f"suite {self.name!r} has no sequence {name!r}")
 
 
-def _num_list(where: str, key: str, value: Any, n: int) -> tuple[float, ...]:
+def _numbers(where: str, key: str, value: object, n: int) -> list[float]:
     if not isinstance(value, list) or len(value) != n:
         raise InputError(f"{where}: {key} must be a list of {n} numbers")
     try:
-        return tuple(float(v) for v in value)
+        return [float(v) for v in value]
     except (TypeError, ValueError):
         raise InputError(f"{where}: {key} must be a list of {n} numbers") from None
 
@@ -150,9 +167,11 @@ def _parse_sequence(where: str, raw: Any, base: Path) -> Sequence:
     max_scans = raw.get("max_scans")
     if max_scans is not None and (not isinstance(max_scans, int) or max_scans <= 0):
         raise InputError(f"{where}: max_scans must be a positive integer")
+    path = rel("path")
+    assert path is not None  # a required string: checked above
     seq = Sequence(
         name=name,
-        path=rel("path"),  # type: ignore[arg-type]
+        path=path,
         ground_truth=rel("ground_truth"),
         gt_format=gt_format,
         gt_stamps=rel("gt_stamps"),
@@ -164,13 +183,13 @@ def _parse_sequence(where: str, raw: Any, base: Path) -> Sequence:
         sim=raw.get("sim"),
     )
     if "extrinsic_t_li" in raw:
-        seq.extrinsic_t_li = _num_list(where, "extrinsic_t_li", raw["extrinsic_t_li"], 3)  # type: ignore[assignment]
+        seq.extrinsic_t_li = _vec3(_numbers(where, "extrinsic_t_li", raw["extrinsic_t_li"], 3))
     if "extrinsic_q_li" in raw:
-        seq.extrinsic_q_li = _num_list(where, "extrinsic_q_li", raw["extrinsic_q_li"], 4)  # type: ignore[assignment]
+        seq.extrinsic_q_li = _quat(_numbers(where, "extrinsic_q_li", raw["extrinsic_q_li"], 4))
     if "gt_frame_t_i" in raw:
-        seq.gt_frame_t_i = _num_list(where, "gt_frame_t_i", raw["gt_frame_t_i"], 3)  # type: ignore[assignment]
+        seq.gt_frame_t_i = _vec3(_numbers(where, "gt_frame_t_i", raw["gt_frame_t_i"], 3))
     if "gt_frame_q_i" in raw:
-        seq.gt_frame_q_i = _num_list(where, "gt_frame_q_i", raw["gt_frame_q_i"], 4)  # type: ignore[assignment]
+        seq.gt_frame_q_i = _quat(_numbers(where, "gt_frame_q_i", raw["gt_frame_q_i"], 4))
     return seq
 
 
@@ -198,8 +217,8 @@ def parse_manifest(text: str, base: Path, where: str = "manifest") -> Suite:
     if dup:
         raise InputError(f"{where}: duplicate sequence name(s) {', '.join(sorted(dup))}")
     try:
-        delta = float(suite_raw.get("rpe_delta_m", 1.0))
-        max_diff = float(suite_raw.get("max_diff", 0.01))
+        delta = float(suite_raw.get("rpe_delta_m", DEFAULT_RPE_DELTA_M))
+        max_diff = float(suite_raw.get("max_diff", DEFAULT_MAX_DIFF))
     except (TypeError, ValueError):
         raise InputError(f"{where}: rpe_delta_m and max_diff must be numbers") from None
     if delta <= 0 or max_diff <= 0:

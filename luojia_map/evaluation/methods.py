@@ -31,6 +31,9 @@ from luojia_map.types import ImuSample, LidarScan, Trajectory
 
 Progress = Callable[[int, int], None]
 
+#: Peers skip scans with fewer points (a registration on a handful of points is noise).
+MIN_SCAN_POINTS = 10
+
 
 @dataclass
 class MethodResult:
@@ -204,7 +207,7 @@ class IcpPeerMethod(Method):
     """A LiDAR-only ICP peer fed scan by scan through its Python API (KISS-ICP and kin).
 
     One loop serves every such peer: our reader with the shared scan filter, scans of fewer
-    than 10 points skipped, ``register_frame(points, times)`` then ``last_pose`` (the LiDAR
+    than MIN_SCAN_POINTS skipped, ``register_frame(points, times)`` then ``last_pose`` (the LiDAR
     pose in the peer's odometry world), converted to body poses at the end. Subclasses say
     how to build the odometry (:meth:`_odometry`), which per-point times it wants
     (:meth:`_scan_times`) and which instant its pose belongs to (:meth:`_stamp`).
@@ -242,7 +245,7 @@ class IcpPeerMethod(Method):
             duration = float(rec.duration_s or 0.0)
             total = int(rec.num_scans or 0)
             for scan in _scans_of(rec, sequence):
-                if scan.num_points < 10:
+                if scan.num_points < MIN_SCAN_POINTS:
                     continue
                 off = scan.offsets.astype(np.float64)
                 odom.register_frame(scan.points.astype(np.float64), self._scan_times(off))
@@ -321,12 +324,20 @@ class RkoLioMethod(Method):
     name = "rko-lio"
     requires = ("rko_lio",)
     setup = "Python API, voxel 0.5 m, range 0.3-40 m, init phase, base = IMU, m/s² accel"
+    voxel_size = 0.5
+    min_range = 0.3
+    max_range = 40.0
 
     def _run(self, sequence: Sequence, progress: Progress | None) -> tuple[Trajectory, int, float]:
         from rko_lio.config import LIOConfig
         from rko_lio.lio import LIO
 
-        cfg = LIOConfig(voxel_size=0.5, min_range=0.3, max_range=40.0, initialization_phase=True)
+        cfg = LIOConfig(
+            voxel_size=self.voxel_size,
+            min_range=self.min_range,
+            max_range=self.max_range,
+            initialization_phase=True,
+        )
         lio = LIO(cfg)
         T_IL = lidar_to_body(sequence)
         eye = np.eye(4)
@@ -362,7 +373,7 @@ class RkoLioMethod(Method):
                         register(pending.pop(0))
                         if progress is not None:
                             progress(registered, total)
-                elif msg.num_points >= 10:
+                elif msg.num_points >= MIN_SCAN_POINTS:
                     if sequence.max_scans is not None and n_scans >= sequence.max_scans:
                         break
                     pending.append(msg)

@@ -176,7 +176,10 @@ def rpe(
     delta_m: float = DEFAULT_RPE_DELTA_M,
     pairs_from: str = "reference",
 ) -> RpeResult:
-    """RPE of associated trajectories; ``pairs_from`` is "reference" or "estimate" (evo's default)."""
+    """RPE of associated trajectories, segments on the "reference" or the "estimate" path.
+
+    evo's CLI default is "estimate"; ours is "reference" (the same segments for every method).
+    """
     if len(ref) != len(est):
         raise InputError("RPE needs associated trajectories of equal length")
     if delta_m <= 0:

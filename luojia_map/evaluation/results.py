@@ -57,6 +57,15 @@ def _strings(value: object) -> list[str]:
     return [v for v in value if isinstance(v, str)] if isinstance(value, list) else []
 
 
+def with_failure(obj: JsonObject, error: str | None, traceback: str | None) -> JsonObject:
+    """``obj`` with the failure's "error" and "traceback" keys, each only when there is one."""
+    if error is not None:
+        obj["error"] = error
+    if traceback is not None:
+        obj["traceback"] = traceback
+    return obj
+
+
 @dataclass(frozen=True)
 class CellSpeed:
     """How fast a method ran on a sequence (measured in the method's own process)."""
@@ -159,11 +168,7 @@ class EvalCell:
                 estimate_poses=sc.estimate_poses,
                 path_length_m=sc.path_length_m,
             )
-        if self.error is not None:
-            obj["error"] = self.error
-        if self.traceback is not None:
-            obj["traceback"] = self.traceback
-        return obj
+        return with_failure(obj, self.error, self.traceback)
 
     @staticmethod
     def from_json(obj: Mapping[str, object]) -> EvalCell | None:

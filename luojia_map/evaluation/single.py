@@ -1,4 +1,4 @@
-"""One trajectory file scored against a ground-truth file, with its figures (``luojia evaluate``)."""
+"""One trajectory file scored against a ground-truth file, and its figures (luojia evaluate)."""
 
 from __future__ import annotations
 

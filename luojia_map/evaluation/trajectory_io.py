@@ -1,4 +1,4 @@
-"""Trajectory files: TUM, KITTI and CSV-with-header, read into :class:`~luojia_map.types.Trajectory`.
+"""Trajectory files: TUM, KITTI and CSV-with-header, read into a :class:`Trajectory`.
 
 Ground truth of public datasets comes in all three, and the field's tool (evo) reads TUM and
 KITTI the same way we do here (anchors §F.1), so a file evo accepts is a file we accept and a

@@ -27,7 +27,8 @@ def eval_command(
         str,
         typer.Option(
             "--methods",
-            help="Comma-separated: luojia, luojia-lo, kiss-icp, genz-icp, rko-lio (or module:Class).",
+            help="Comma-separated: luojia, luojia-lo, kiss-icp, genz-icp, rko-lio "
+            "(or module:Class).",
         ),
     ] = "luojia,luojia-lo,kiss-icp",
     out: Annotated[

@@ -25,7 +25,7 @@ from luojia_map.lio.scan import preprocess, undistort
 from luojia_map.lio.state import DIM, NavState
 from luojia_map.lio.synthetic import AnalyticMotion
 from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample
-from luojia_map.pipeline import run_odometry
+from luojia_map.pipeline import MessageStream, run_odometry
 from luojia_map.sim import simulate
 from luojia_map.types import LidarScan
 
@@ -179,13 +179,13 @@ def test_odometry_matches_the_reference_kernels() -> None:
     the trajectories differ by the reference's small-angle deskew series and rounding."""
     sim = simulate("lab", "aggressive", 4.0, seed=1)
     msgs = list(sim.messages())
-    fast, ref = _both(lambda: run_odometry(msgs, MapConfig()))
-    assert fast.report["scans"] == ref.report["scans"] > 15
+    fast, ref = _both(lambda: run_odometry(MessageStream.of(msgs), MapConfig()))
+    assert fast.odometry.scans == ref.odometry.scans > 15
     err = np.abs(fast.trajectory.positions - ref.trajectory.positions).max()
     # ≤ 2e-5 of the range per deskewed point, averaged over thousands of planes: µm
     # (measured 1.8e-6 m); a different neighbour or plane choice would show as mm.
     assert err < 1e-5, f"{err:.2e} m"
-    assert fast.report["kernels"] == "compiled"
+    assert fast.odometry.kernels == "compiled"
 
 
 @pytest.mark.parametrize("rule", ["mean", "nearest"])

@@ -162,7 +162,7 @@ class OdometryReport:
     timings_ms: dict[str, StageTiming]
     degeneracy: DegeneracyReport
     lidar_only: bool
-    kernels: str  # "compiled" or "numpy"
+    kernels: str  # always "compiled": the core is required (luojia_map.native)
     interrupted: bool
     warnings: list[str]
     counts: dict[str, int]

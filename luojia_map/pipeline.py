@@ -22,7 +22,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from luojia_map import native
 from luojia_map.config import MapConfig
 from luojia_map.errors import Interrupted, OutputError, RecordingError
 from luojia_map.geometry import matrix_to_quat
@@ -257,7 +256,7 @@ def run_odometry(
 
     map_pts, map_int = odo.map.all_points()
     duration = float(log.stamps[-1] - first_t0[0]) if len(log) and first_t0 else 0.0
-    warnings = pre_warnings + _kernel_warnings() + list(source.warnings or []) + odo.warnings
+    warnings = cfg.warnings + pre_warnings + list(source.warnings or []) + odo.warnings
     odometry = OdometryReport(
         scans=len(log),
         duration_s=duration,
@@ -268,7 +267,7 @@ def run_odometry(
             log.eigs, cfg.estimator.degenerate_eig, odo.diagnostics.degenerate_axis
         ),
         lidar_only=odo.lidar_only,
-        kernels=native.name(),
+        kernels="compiled",  # the only kernels there are (luojia_map.native)
         interrupted=interrupted,
         warnings=warnings,
         counts=odo.counts,
@@ -289,15 +288,6 @@ def run_odometry(
         map_intensity=map_int,
         report=MapReport(odometry, wall_s=wall),
     )
-
-
-def _kernel_warnings() -> list[str]:
-    if native.name() != "numpy":
-        return []
-    return [
-        "the compiled core (luojia_map._core) is not built: numpy kernels ran, about "
-        "twice as slow; `make setup` builds it"
-    ]
 
 
 def default_out_dir(input_path: str | os.PathLike[str]) -> Path:
@@ -436,7 +426,11 @@ class BackgroundBuilder:
         if self._error is not None:
             raise self._error
         t = time.perf_counter()
-        self._queue.put((origin_world, points_world))
+        # A Ctrl-C raised inside Queue.put (waiting on a full queue) can leave the queue's
+        # condition without the worker's wakeup, and close() then waits forever: the signal
+        # is held until the put is done, then raised (at most one scan's grid time later).
+        with signals_deferred():
+            self._queue.put((origin_world, points_world))
         self.waited_s += time.perf_counter() - t
 
     def close(self) -> None:
@@ -453,12 +447,9 @@ class BackgroundBuilder:
 def _occupancy_builder(cfg: MapConfig) -> Any:
     if not cfg.occupancy.enabled:
         return None
-    from luojia_map.grid import TimedOccupancy
+    from luojia_map.grid import get_occupancy_builder
 
-    c = cfg.occupancy
-    return TimedOccupancy(
-        c.resolution, prob_hit=c.prob_hit, prob_miss=c.prob_miss, max_range=c.max_range
-    )
+    return get_occupancy_builder(cfg.occupancy)
 
 
 def _write_outputs(

@@ -30,7 +30,7 @@ from luojia_map.lio.init import InitResult, static_init
 from luojia_map.lio.predictor import ConstantVelocity, ImuPropagation, Mode, Predictor
 from luojia_map.lio.scan import preprocess
 from luojia_map.lio.state import NavState
-from luojia_map.mapping.voxel_map import VoxelMap
+from luojia_map.mapping.voxel_map import get_voxel_map
 from luojia_map.types import ImuSample, LidarScan
 
 STAGES = ("preprocess", "propagate", "undistort", "downsample", "update", "map", "total")
@@ -76,16 +76,7 @@ class LioOdometry:
         self._scans: deque[LidarScan] = deque()
         self._imu = ImuBuffer(config.imu)
         self._t_LI = np.asarray(config.imu.extrinsic_t, dtype=float)
-        self.map = VoxelMap(
-            voxel=config.map.voxel,
-            window_side=config.map.window_side,
-            rebuild_fraction=config.map.rebuild_fraction,
-            workers=config.map.workers,
-            min_rebuild=config.map.min_rebuild,
-            single_tree_max=config.map.single_tree_max,
-            rule=config.map.point_rule,
-            mean_cap=config.map.mean_cap,
-        )
+        self.map = get_voxel_map(config.map)
         self._fitter = ScanFitter(config, self.map)
         self._predictor: Predictor | None = None  # chosen at initialisation
         self._est: Estimate | None = None

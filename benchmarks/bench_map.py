@@ -9,7 +9,6 @@ of path), the unaligned end-point error as % of path, scans/s, real-time
 factor and peak memory, with --kiss the ratios to KISS-ICP; then, per sequence, the
 estimator's per-stage medians (ms per scan, p95 of the total), the occupancy grid's time on
 its thread and what is left of the wall time per scan (reading, decoding, output files).
-``LUOJIA_KERNELS=numpy`` in the environment measures the numpy references instead.
 
     .venv/bin/python benchmarks/bench_map.py --duration 30 [--scenes lab corridor]
         [--profiles gentle aggressive] [--set map.voxel=0.3] [--kiss] [--repeats 3]
@@ -38,7 +37,7 @@ cfg = MapConfig().with_overrides(overrides)
 res = run_mapping(bag, out, cfg, force=True)
 from luojia_map.evaluation.methods import peak_memory_mb
 hwm = peak_memory_mb()
-print(json.dumps({"report": res.report, "peak_mb": hwm}))
+print(json.dumps({"report": res.report.to_dict(), "peak_mb": hwm}))
 """
 
 _KISS_CHILD = r"""

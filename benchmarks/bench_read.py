@@ -29,12 +29,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test helpers
 
-from support.io_streams import random_mid360_messages
-
 from luojia_map.io import open_recording, write_recording
 from luojia_map.io.msgdefs import ros1_store, ros2_store
 from luojia_map.sensors import MID360_POINT_RATE
 from luojia_map.types import LidarScan
+
+from support.io_streams import random_mid360_messages
 
 
 def ours(path: Path) -> int:

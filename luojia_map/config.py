@@ -1,7 +1,8 @@
 """Every parameter of ``luojia map``, with defaults for the Livox MID-360 and its built-in IMU.
 
 The tree is ``MapConfig`` → sections (``preprocess``, ``imu``, ``estimator``, ``map``,
-``lidar_only``, ``output``). A TOML file may set any subset; ``to_toml()`` writes the full,
+``lidar_only``, ``occupancy``, ``output``). A TOML file may set any subset (a key it lacks,
+one added since it was written too, takes the default); ``to_toml()`` writes the full,
 effective configuration so a run can be repeated exactly. Defaults start from FAST-LIO2's
 ``mid360`` config (Xu et al., T-RO 2022) and were then tuned for accuracy on indoor MID-360
 flights (0.2-0.3 m voxels instead of 0.5 m, see each field's comment).
@@ -61,6 +62,15 @@ class ImuConfig:
     # inflated by estimator.reset_*), and the better fit is kept. 0 = off (always bridge)
     max_clock_offset: float = 1.0  # s; the first scan more than this outside the IMU's time
     # span means unsynchronised clocks: LiDAR-only
+    no_imu_after: float = 1.0  # s; scans for init_time plus this long without one IMU
+    # sample: the recording has none (LiDAR-only). The margin covers an IMU that starts late
+    min_init_samples: int = 10  # IMU samples the rest window needs (FAST-LIO2 averages ~10);
+    # fewer in the whole buffer at initialisation: LiDAR-only
+    gravity_tolerance: float = 0.05  # rest |accel| within this share of `gravity`: an accel
+    # bias along gravity (the ICM-40609 has tens of mg); further off: a unit or scale slip,
+    # fixed by scaling the accelerometer
+    max_scan_lag: int = 20  # scans held waiting for the IMU to pass their end; more (2 s at
+    # 10 Hz): the IMU stopped, process them without it rather than hold scans forever
     extrinsic_t: list[float] = field(default_factory=lambda: [float(v) for v in MID360_T_LI])
     extrinsic_R: list[list[float]] = field(  # noqa: N815 (FAST-LIO2 name)
         default_factory=lambda: [[float(v) for v in row] for row in MID360_R_LI]
@@ -88,13 +98,20 @@ class EstimatorConfig:
     robust_kernel: float = 0.05  # m; Cauchy kernel width on residuals (0 = off, as FAST-LIO2)
     min_residuals: int = 20  # fewer valid planes than this → no update, IMU only
     init_rot_std: float = 0.01  # rad, prior attitude std at start (gravity-aligned)
-    init_vel_std: float = 0.05  # m/s at rest (1.0 when the start is not at rest)
+    init_pos_std: float = 0.001  # m; the first pose is the world origin, by definition: only
+    # a token std (not 0, which would make P singular)
+    init_vel_std: float = 0.05  # m/s at rest
+    init_vel_std_moving: float = 1.0  # m/s when the start is not at rest: the velocity is
+    # unknown, of the order of an indoor flight's speed
     init_gyro_bias_std: float = 0.01  # rad/s
     init_accel_bias_std: float = 0.05  # m/s²
     init_gravity_std: float = 0.003  # m/s²
     reset_pos_std: float = 1.0  # m; added in quadrature to the position std at a discontinuity
     reset_vel_std: float = 0.5  # m/s; ... to the velocity std (the velocity itself is kept)
     reset_rot_std: float = 0.02  # rad; ... to the attitude std
+    time_jump: float = 1.0  # s; a scan ending more than this after the previous one is
+    # counted as a time jump (a warning: ten scans missing at 10 Hz; imu.max_gap decides
+    # how the stretch is bridged)
     degenerate_eig: float = 0.01  # a scan is "degenerate" when λmin(HₚᵀHₚ)/N is below this
     degeneracy_guard: bool = True  # withhold the LiDAR's information along world directions
     # whose eigenvalue of the position block of HᵀH, per residual, is below degenerate_eig:
@@ -110,12 +127,12 @@ class MapSectionConfig:
     # the observation nearest the voxel centre (FAST-LIO2). "mean" averages range noise away.
     mean_cap: int = 100  # observations after which the mean becomes an exponential average
     window_side: float = 200.0  # m; cube around the sensor that is searched (cube_len)
-    # The next four tune the numpy k-d trees, used only without the compiled core (whose
-    # voxel-cell index needs no rebuilds; report.json "kernels" says which ran).
-    rebuild_fraction: float = 0.1  # main k-d tree rebuilt when new points exceed this share
-    min_rebuild: int = 500  # ... or this many (the small "recent" tree stays cheap to query)
-    single_tree_max: int = 15000  # up to this many map points: one tree, rebuilt every scan
-    workers: int = 1  # threads for k-NN queries (-1: all cores)
+
+
+#: Keys earlier versions wrote into every ``config.toml`` and that no longer do anything (the
+#: k-d tree knobs of the numpy map: the compiled index is never rebuilt). An old file that
+#: holds them still loads; each one read is named in :attr:`MapConfig.warnings`.
+RETIRED_KEYS = ("map.rebuild_fraction", "map.min_rebuild", "map.single_tree_max", "map.workers")
 
 
 @dataclass
@@ -135,6 +152,8 @@ class OccupancyConfig:
     prob_hit: float = 0.7  # OctoMap's defaults
     prob_miss: float = 0.4
     max_range: float = 40.0  # m; returns beyond this only clear free space up to it
+    queue_depth: int = 4  # scans waiting for the grid's thread: enough to ride out a slow
+    # scan's ray casting, few enough that memory stays flat (each holds a deskewed cloud)
 
 
 @dataclass
@@ -153,9 +172,12 @@ class MapConfig:
     lidar_only: LidarOnlyConfig = field(default_factory=LidarOnlyConfig)
     occupancy: OccupancyConfig = field(default_factory=OccupancyConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    #: What loading the configuration has to tell the run (retired keys it ignored);
+    #: ``luojia map`` puts these in report.json's ``warnings``. Not a setting: not written.
+    warnings: list[str] = field(default_factory=list, compare=False, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        return {name: dataclasses.asdict(getattr(self, name)) for name in _section_names()}
 
     def to_toml(self) -> str:
         """The effective configuration as TOML (every parameter)."""
@@ -179,10 +201,13 @@ class MapConfig:
 
     def with_overrides(self, overrides: dict[str, Any]) -> MapConfig:
         """A copy with values replaced; keys nested (``{"map": {"voxel": .3}}``) or dotted."""
-        out = dataclasses.replace(self)
+        out = dataclasses.replace(self, warnings=list(self.warnings))
         for name in _section_names():
             setattr(out, name, dataclasses.replace(getattr(self, name)))
         for key, value in _flatten(overrides):
+            if key in RETIRED_KEYS:
+                out.warnings.append(_retired_note(key))
+                continue
             parts = key.split(".")
             if len(parts) != 2 or parts[0] not in _section_names():
                 raise ConfigError(f"unknown config key {key!r}")
@@ -218,9 +243,19 @@ class MapConfig:
             "estimator.reset_pos_std": self.estimator.reset_pos_std,
             "estimator.reset_vel_std": self.estimator.reset_vel_std,
             "estimator.reset_rot_std": self.estimator.reset_rot_std,
+            "estimator.init_pos_std": self.estimator.init_pos_std,
+            "estimator.init_vel_std_moving": self.estimator.init_vel_std_moving,
+            "estimator.time_jump": self.estimator.time_jump,
+            "imu.max_scan_lag": self.imu.max_scan_lag,
+            "imu.min_init_samples": self.imu.min_init_samples,
+            "occupancy.queue_depth": self.occupancy.queue_depth,
         }
         if not 3 <= self.estimator.num_neighbors <= 32:  # a plane needs 3; the k-NN core ≤ 32
             raise ConfigError("config key 'estimator.num_neighbors' must be in 3..32")
+        if not (self.imu.no_imu_after >= 0 and self.imu.gravity_tolerance >= 0):
+            raise ConfigError(
+                "config keys 'imu.no_imu_after', 'imu.gravity_tolerance' must be >= 0"
+            )
         if not self.imu.max_gap >= 0:
             raise ConfigError("config key 'imu.max_gap' is out of range (0 turns it off)")
         if not 0 < self.occupancy.prob_miss < 0.5 < self.occupancy.prob_hit < 1:
@@ -231,7 +266,14 @@ class MapConfig:
 
 
 def _section_names() -> list[str]:
-    return [f.name for f in dataclasses.fields(MapConfig)]
+    return [f.name for f in dataclasses.fields(MapConfig) if f.name != "warnings"]
+
+
+def _retired_note(key: str) -> str:
+    return (
+        f"config key {key!r} is retired and was ignored (it tuned the numpy map's k-d trees; "
+        "the compiled map index needs no tuning): remove it from the config file"
+    )
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rosbags.rosbag1 import Writer as Ros1Writer
-from support.io_streams import random_mid360_messages
 
 from luojia_cli.main import run
 from luojia_map.errors import InputError, RecordingError
@@ -16,6 +15,8 @@ from luojia_map.io import open_recording, write_recording
 from luojia_map.io.codec import DecodeError, decode_cloud
 from luojia_map.io.msgdefs import ros1_store
 from luojia_map.types import ImuSample, LidarScan
+
+from support.io_streams import random_mid360_messages
 
 
 def _scans(path: Path, **kw) -> tuple[list[LidarScan], list[ImuSample], list[str]]:

@@ -20,12 +20,13 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from support.io_streams import random_mid360_messages, write_pcd
 
 from luojia_map.errors import LuojiaError
 from luojia_map.io import open_recording, write_recording
 from luojia_map.io.codec import encode_custom_ros1
 from luojia_map.types import LidarScan
+
+from support.io_streams import random_mid360_messages, write_pcd
 
 REAL = Path(__file__).parents[1].parent / "shared/data/real"
 

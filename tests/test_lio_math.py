@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from luojia_map.geometry import so3_exp, so3_log
+from luojia_map.config import ImuConfig
+from luojia_map.geometry import so3_exp, so3_log, so3_right_jacobian
 from luojia_map.lio.ieskf import (
     ImuNoise,
     iterated_update,
@@ -14,10 +15,10 @@ from luojia_map.lio.ieskf import (
     state_gain,
 )
 from luojia_map.lio.init import align_to_z, static_init
-from luojia_map.lio.matching import fit_planes, smallest_eigvec_sym3
 from luojia_map.lio.scan import preprocess, undistort
-from luojia_map.lio.state import DIM, NavState, boxminus, boxplus, right_jacobians
+from luojia_map.lio.state import DIM, NavState, boxminus, boxplus
 from luojia_map.lio.synthetic import AnalyticMotion
+from luojia_map.native import core
 from luojia_map.types import LidarScan
 
 
@@ -57,7 +58,7 @@ def test_right_jacobian_first_order() -> None:
     """Exp(φ + δ) ≈ Exp(φ) Exp(J_r(φ) δ) to second order in δ."""
     rng = np.random.default_rng(3)
     phi = rng.normal(size=(20, 3))
-    jr = right_jacobians(phi)
+    jr = so3_right_jacobian(phi)
     for k in range(20):
         d = rng.normal(size=3) * 1e-6
         lhs = so3_exp(phi[k] + d)
@@ -191,27 +192,22 @@ def test_preprocess_filters_blind_noise_and_nan() -> None:
 
 
 def test_closed_form_plane_normals() -> None:
+    """The compiled plane fit on points exactly on known planes gives them back, also for a
+    plane through the world origin (where FAST-LIO2's A·n = −1 would be singular)."""
     rng = np.random.default_rng(8)
     n_true = rng.normal(size=(500, 3))
     n_true /= np.linalg.norm(n_true, axis=1)[:, None]
     d_true = rng.uniform(-5, 5, 500)
-    # 5 points per plane; one plane passes through the origin (A·n = −1 would fail)
     d_true[0] = 0.0
-    base = rng.normal(size=(500, 5, 3))
-    nb = (
-        base
-        - (np.einsum("mki,mi->mk", base, n_true) + d_true[:, None])[..., None] * n_true[:, None]
-    )
-    n, d, dev = fit_planes(nb)
+    base = rng.normal(size=(500, 5, 3))  # 5 points per plane
+    off = np.einsum("mki,mi->mk", base, n_true) + d_true[:, None]
+    nb = base - off[..., None] * n_true[:, None]
+    idx, n, d, dev = core.fit_planes(nb, np.zeros((500, 5)), 1.0, 1.0, 0.0)
+    assert np.array_equal(idx, np.arange(500))  # every plane passes the tests
     sign = np.sign(np.einsum("mi,mi->m", n, n_true))
     assert np.max(np.abs(n * sign[:, None] - n_true)) < 1e-6
     assert np.max(np.abs(d * sign - d_true)) < 1e-6
     assert np.max(dev) < 1e-6
-    C = rng.normal(size=(300, 3, 3))
-    C = C @ C.transpose(0, 2, 1)
-    v = smallest_eigvec_sym3(C)
-    _w, V = np.linalg.eigh(C)
-    assert np.min(np.abs(np.einsum("mi,mi->m", v, V[:, :, 0]))) > 1 - 1e-6
 
 
 def test_static_init_gravity_bias_and_units() -> None:
@@ -222,7 +218,7 @@ def test_static_init_gravity_bias_and_units() -> None:
     bg = np.array([0.003, -0.004, 0.002])
     accel = g_body + rng.normal(0, 0.02, (len(t), 3))
     gyro = bg + rng.normal(0, 0.002, (len(t), 3))
-    res = static_init(t, gyro, accel)
+    res = static_init(t, gyro, accel, ImuConfig())
     assert res.at_rest and not res.warnings
     assert np.max(np.abs(res.gyro_bias - bg)) < 5e-4
     z = res.R0 @ accel[t <= 2.0].mean(axis=0)
@@ -230,12 +226,12 @@ def test_static_init_gravity_bias_and_units() -> None:
     # the world frame has the body's roll and pitch (zero yaw): R0 = Rz(ψ) R_tilt
     assert abs((res.R0 @ R_tilt.T)[2, 2] - 1.0) < 1e-6
     # data in g (driver units) are scaled and flagged
-    res_g = static_init(t, gyro, accel / 9.80665)
+    res_g = static_init(t, gyro, accel / 9.80665, ImuConfig())
     assert res_g.accel_scale == pytest.approx(9.80665, rel=1e-3)
     assert any("looks like g" in w for w in res_g.warnings)
     # a start in motion is detected and falls back with a warning
     moving = accel + np.sin(t * 8.0)[:, None] * 2.0
-    res_m = static_init(t, gyro + np.cos(t * 5)[:, None], moving)
+    res_m = static_init(t, gyro + np.cos(t * 5)[:, None], moving, ImuConfig())
     assert not res_m.at_rest and res_m.window_s == pytest.approx(0.1)
     assert any("does not start at rest" in w for w in res_m.warnings)
 

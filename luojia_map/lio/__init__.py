@@ -1,4 +1,7 @@
-"""LiDAR-inertial odometry: the error-state iterated Kalman filter of FAST-LIO2 in numpy.
+"""LiDAR-inertial odometry: the error-state iterated Kalman filter of FAST-LIO2.
+
+The filter's algebra is numpy; its per-point kernels (propagation, deskew, plane fits, the
+normal equations) are the compiled core's (:mod:`luojia_map.native`).
 
 - :mod:`.state`: the state on SO(3) × R¹⁵ and ⊞/⊟;
 - :mod:`.ieskf`: IMU propagation (F_x, F_w Q F_wᵀ) and the iterated update with the
@@ -6,6 +9,10 @@
 - :mod:`.scan`: preprocessing and backward-propagation undistortion;
 - :mod:`.matching`: point-to-plane residuals against the thinned map;
 - :mod:`.init`: rest initialisation (gravity, biases, units);
+- :mod:`.imu_buffer`: the IMU samples not yet consumed, their gaps and silences;
+- :mod:`.predictor`: the motion prior, chosen once (IMU propagation or constant velocity);
+- :mod:`.fit`: one scan registered under one hypothesis (predict, deskew, downsample, match);
+- :mod:`.diagnostics`: the run's problem counts and warning texts;
 - :mod:`.odometry`: the streaming engine used by :mod:`luojia_map.pipeline`;
 - :mod:`.synthetic`: an analytic box world for tests.
 """

@@ -13,10 +13,10 @@ from rosbags.rosbag2 import Writer as Ros2Writer
 from luojia_map.io import ScanFilter, open_recording, write_recording
 from luojia_map.io.codec import decode_cloud, decode_custom, decode_imu, encode_custom_ros1
 from luojia_map.io.msgdefs import ros1_store, ros2_store
-from luojia_map.io.testing import synthetic_messages
 from luojia_map.types import STANDARD_GRAVITY, ImuSample, LidarScan
 
 from reference.core import use_reference_core
+from support.io_streams import random_mid360_messages
 
 
 def _split(msgs):
@@ -28,7 +28,7 @@ def _split(msgs):
 @pytest.mark.parametrize("suffix", [".bag", ".mcap", ".db3"])
 @pytest.mark.parametrize("accel_in_g", [True, False])
 def test_round_trip_points_times_imu(tmp_path: Path, suffix: str, accel_in_g: bool) -> None:
-    src = list(synthetic_messages(duration=1.0, points_per_scan=1500, seed=3))
+    src = list(random_mid360_messages(duration=1.0, points_per_scan=1500, seed=3))
     out = write_recording(tmp_path / f"rec{suffix}", iter(src), accel_in_g=accel_in_g)
     assert out.exists()
     with open_recording(out) as rec:
@@ -59,17 +59,18 @@ def test_round_trip_points_times_imu(tmp_path: Path, suffix: str, accel_in_g: bo
         np.testing.assert_allclose(b.accel, a.accel, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(b.gyro, a.gyro, rtol=0, atol=0)
     assert (
-        info["container"]
-        in {".bag": "ros1-bag", ".mcap": "mcap-ros2", ".db3": "ros2-bag-db3"}[suffix]
+        info.container in {".bag": "ros1-bag", ".mcap": "mcap-ros2", ".db3": "ros2-bag-db3"}[suffix]
     )
-    assert info["points_per_scan_median"] == 1500
-    assert abs(info["duration_s"] - 0.995) < 1e-6
-    rates = {t["name"]: t["rate_hz"] for t in info["topics"]}
+    assert info.points_per_scan_median == 1500
+    assert abs(info.duration_s - 0.995) < 1e-6
+    rates = {t.name: t.rate_hz for t in info.topics}
     assert abs(rates["/livox/lidar"] - 10.0) < 1e-3 and abs(rates["/livox/imu"] - 200.0) < 1e-3
 
 
 def test_zero_points_are_missing_returns(tmp_path: Path) -> None:
-    src = list(synthetic_messages(duration=0.3, points_per_scan=1000, zero_fraction=0.3, seed=1))
+    src = list(
+        random_mid360_messages(duration=0.3, points_per_scan=1000, zero_fraction=0.3, seed=1)
+    )
     for suffix in (".bag", ".mcap"):
         p = write_recording(tmp_path / f"z{suffix}", iter(src))
         scans, _ = _split(list(open_recording(p).messages()))
@@ -88,7 +89,7 @@ def test_custom_msg_matches_rosbags_serializers(
     decode the same values, exactly (they copy fields; only the offsets are scaled)."""
     if kernels == "reference":
         use_reference_core(monkeypatch)
-    src = synthetic_messages(0.1, 40, zero_fraction=0.2, seed=5)
+    src = random_mid360_messages(0.1, 40, zero_fraction=0.2, seed=5)
     scan = next(m for m in src if isinstance(m, LidarScan))
     scan.points[3] = (np.nan, 1.0, 2.0)  # a NaN return and an overflowing one
     scan.points[4] = (3e38, 3e38, 0.0)
@@ -235,7 +236,7 @@ def test_bag_from_rosbags_writer(tmp_path: Path, compression: str | None) -> Non
         scans, imus = _split(list(rec.messages()))
         info = rec.info()
     assert len(scans) == 6 and len(imus) == 60
-    assert info["topics"] == [
+    assert info.to_dict()["topics"] == [
         {
             "name": "/os/imu",
             "type": "sensor_msgs/Imu",
@@ -381,7 +382,7 @@ def test_scan_filter() -> None:
 
 
 def test_scan_filter_in_reader_and_topic_override(tmp_path: Path) -> None:
-    p = write_recording(tmp_path / "f.bag", synthetic_messages(0.2, 500, seed=9))
+    p = write_recording(tmp_path / "f.bag", random_mid360_messages(0.2, 500, seed=9))
     with open_recording(
         p, scan_filter=ScanFilter(blind=0.0, every_nth=5, drop_noise_tags=False)
     ) as rec:
@@ -394,11 +395,11 @@ def test_scan_filter_in_reader_and_topic_override(tmp_path: Path) -> None:
 
 def test_write_recording_is_atomic_and_streams(tmp_path: Path) -> None:
     target = tmp_path / "a.bag"
-    write_recording(target, synthetic_messages(0.2, 100))
+    write_recording(target, random_mid360_messages(0.2, 100))
     before = target.read_bytes()
 
     def broken():
-        yield from synthetic_messages(0.1, 100)
+        yield from random_mid360_messages(0.1, 100)
         raise RuntimeError("simulator died")
 
     with pytest.raises(RuntimeError):
@@ -425,7 +426,8 @@ def test_ply_and_ascii_pcd_folders(tmp_path: Path) -> None:
         arr["x"], arr["y"], arr["z"], arr["t"] = xyz[:, 0], xyz[:, 1], xyz[:, 2], t
         head = (
             f"ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\n"
-            "property float y\nproperty float z\nproperty float intensity\nproperty float t\nend_header\n"
+            "property float y\nproperty float z\nproperty float intensity\nproperty float t\n"
+            "end_header\n"
         )
         (ply_dir / f"{stamp_ns}.ply").write_bytes(head.encode() + arr.tobytes())
         rows = "\n".join(f"{a:.6f} {b:.6f} {c:.6f}" for a, b, c in xyz.tolist())
@@ -456,14 +458,14 @@ def test_written_files_have_normal_permissions(tmp_path: Path) -> None:
     mask = os.umask(0)
     os.umask(mask)
     for suffix in (".bag", ".mcap"):
-        p = write_recording(tmp_path / f"perm{suffix}", synthetic_messages(0.1, 10))
+        p = write_recording(tmp_path / f"perm{suffix}", random_mid360_messages(0.1, 10))
         assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~mask
 
 
 def test_ros1_livox_ros_driver_custom_msg_and_reordering(tmp_path: Path) -> None:
     """The old ROS1 driver's type name reads too; scans recorded after their IMU sort in."""
     store = ros1_store()
-    src = list(synthetic_messages(0.5, 400, seed=12))
+    src = list(random_mid360_messages(0.5, 400, seed=12))
     p = tmp_path / "old_driver.bag"
     with Ros1Writer(p) as w:
         c = w.add_connection("/livox/lidar", "livox_ros_driver/msg/CustomMsg", typestore=store)
@@ -483,7 +485,7 @@ def test_ros1_livox_ros_driver_custom_msg_and_reordering(tmp_path: Path) -> None
         for s in pending:
             w.write(c, round((s.t0 + 0.1) * 1e9), encode_custom_ros1(s))
     with open_recording(p) as rec:
-        assert rec.info()["topics"][1]["type"] == "livox_ros_driver/CustomMsg"
+        assert rec.info().topics[1].type == "livox_ros_driver/CustomMsg"
         got = list(rec.messages())
     assert rec.warnings == []
     keys = [m.t0 if isinstance(m, LidarScan) else m.t for m in got]
@@ -499,11 +501,27 @@ def test_info_cli_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 
     from luojia_cli.main import run
 
-    p = write_recording(tmp_path / "c.mcap", synthetic_messages(0.5, 200))
+    p = write_recording(tmp_path / "c.mcap", random_mid360_messages(0.5, 200))
     assert (
         run(["info", str(p), "--json", "--imu-units", "mps2", "--lidar-topic", "/livox/lidar"]) == 0
     )
     data = json.loads(capsys.readouterr().out)
+    # the keys and their order are a contract (RecordingInfo's fields)
+    assert list(data) == [
+        "path",
+        "container",
+        "duration_s",
+        "topics",
+        "lidar_topic",
+        "imu_topic",
+        "num_scans",
+        "points_per_scan_median",
+        "has_point_times",
+        "imu_units",
+        "clock_offset_s",
+        "warnings",
+    ]
+    assert [list(t) for t in data["topics"]] == [["name", "type", "count", "rate_hz"]] * 2
     assert data["imu_units"] == "mps2" and data["container"] == "mcap-ros2"
     assert data["points_per_scan_median"] == 200 and data["duration_s"] == pytest.approx(0.495)
     assert run(["info", str(p)]) == 0
@@ -516,9 +534,9 @@ def test_info_cli_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 
 def test_pcd_folder_without_stamped_names(tmp_path: Path) -> None:
     """Names that are not stamps: absolute point times place the scans (no spacing warning)."""
-    from luojia_map.io.testing import write_pcd
+    from support.io_streams import write_pcd
 
-    scans_in = [m for m in synthetic_messages(0.3, 100, seed=4) if isinstance(m, LidarScan)]
+    scans_in = [m for m in random_mid360_messages(0.3, 100, seed=4) if isinstance(m, LidarScan)]
     for k, s in enumerate(scans_in):
         write_pcd(tmp_path / f"scan_{k:03d}.pcd", s)
     with open_recording(tmp_path) as rec:

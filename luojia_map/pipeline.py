@@ -5,7 +5,8 @@
 messages wrapped by :meth:`MessageStream.of` (tests feed the simulator directly);
 :func:`run_mapping` adds files: it opens the recording, locks the output folder, and writes
 ``trajectory.tum``, ``map.ply``, ``report.json`` (a :class:`~luojia_map.map_report.MapReport`
-built once the run is over), ``config.toml`` and ``overview.png`` atomically. A Ctrl-C (or SIGTERM,
+built once the run is over), ``config.toml``, ``overview.png``, ``scans.csv`` (one row per
+scan) and ``report.html`` (:mod:`luojia_map.report`) atomically. A Ctrl-C (or SIGTERM,
 which the CLI turns into one) stops the scan loop, the outputs for the scans done so far are
 written with ``"interrupted": true``, and :class:`~luojia_map.errors.Interrupted` is raised.
 """
@@ -37,6 +38,7 @@ from luojia_map.map_report import (
     stage_timings,
 )
 from luojia_map.outputs import OutputDir, signals_deferred, write_json_atomic, write_text_atomic
+from luojia_map.report.scans import ScanSeries
 from luojia_map.types import ImuSample, LidarScan, Trajectory, format_tum
 
 OUTPUT_NAMES = (
@@ -46,6 +48,8 @@ OUTPUT_NAMES = (
     "report.json",
     "config.toml",
     "overview.png",
+    "scans.csv",
+    "report.html",
 )
 
 Progress = Callable[[int, int, dict], None]
@@ -115,6 +119,7 @@ class OdometryResult:
     map_points: np.ndarray
     map_intensity: np.ndarray
     report: MapReport  # over the scan loop's wall time; no input or exploration
+    scans: ScanSeries | None = None  # each scan's figures (scans.csv)
 
     @property
     def odometry(self) -> OdometryReport:
@@ -150,6 +155,7 @@ class _ScanLog:
         self._p: list[np.ndarray] = []
         self.per_scan_ms: list[tuple[float, ...]] = []
         self.eigs: list[tuple[float, float]] = []
+        self.sizes: list[tuple[int, int, int]] = []  # points, residuals, iterations
 
     def __len__(self) -> int:
         return len(self.stamps)
@@ -160,6 +166,24 @@ class _ScanLog:
         self._p.append(r.p)
         self.per_scan_ms.append(tuple(r.timings_ms.get(k, 0.0) for k in STAGES))
         self.eigs.append((r.min_eig, r.min_eig_pos))
+        self.sizes.append((r.num_points, r.num_residuals, r.iterations))
+
+    def series(self) -> ScanSeries:
+        """The per-scan table of scans.csv (wall time: the "total" stage)."""
+        n = len(self)
+        sizes = np.array(self.sizes, dtype=float).reshape(n, 3)
+        eigs = np.array(self.eigs, dtype=float).reshape(n, 2)
+        stage_ms = np.array(self.per_scan_ms, dtype=float).reshape(n, len(STAGES))
+        return ScanSeries(
+            t=np.array(self.stamps, dtype=float),
+            position=np.array(self._p, dtype=float).reshape(n, 3),
+            wall_ms=stage_ms[:, STAGES.index("total")],
+            points=sizes[:, 0],
+            residuals=sizes[:, 1],
+            iterations=sizes[:, 2],
+            min_eig_hth=eigs[:, 0],
+            min_eig_pos=eigs[:, 1],
+        )
 
     def trajectory(self) -> Trajectory:
         R = np.array(self._R).reshape(-1, 3, 3)
@@ -287,6 +311,7 @@ def run_odometry(
         map_points=map_pts,
         map_intensity=map_int,
         report=MapReport(odometry, wall_s=wall),
+        scans=log.series(),
     )
 
 
@@ -452,6 +477,25 @@ def _occupancy_builder(cfg: MapConfig) -> Any:
     return get_occupancy_builder(cfg.occupancy)
 
 
+def _write_page(
+    path: Path, res: OdometryResult, report: MapReport, cfg: MapConfig, grid: Any
+) -> None:
+    """report.html from the run in memory (the same page ``luojia report`` makes of the folder)."""
+    from luojia_map.report import MapData, map_page_html
+
+    data = MapData(
+        report=report.to_dict(),
+        trajectory=res.trajectory,
+        points=res.map_points,
+        intensity=res.map_intensity,
+        grid=grid.to_dense() if grid is not None else None,
+        config_toml=cfg.to_toml(),
+        scans=res.scans,
+        source=str(path.parent),
+    )
+    write_text_atomic(path, map_page_html(data))
+
+
 def _write_outputs(
     od: OutputDir, res: OdometryResult, report: MapReport, cfg: MapConfig, occupancy: Any
 ) -> dict[str, Path]:
@@ -481,6 +525,9 @@ def _write_outputs(
             p, res.map_points, res.trajectory.positions, grid=grid
         )
     writers["report.json"] = lambda p: write_json_atomic(p, report.to_dict())
+    if res.scans is not None:
+        writers["scans.csv"] = lambda p: write_text_atomic(p, res.scans.to_csv())
+    writers["report.html"] = lambda p: _write_page(p, res, report, cfg, grid)
     for name, write in writers.items():
         try:
             write(od.staged(name))

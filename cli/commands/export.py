@@ -37,7 +37,9 @@ def export_command(
     height: Annotated[
         float | None,
         typer.Option(
-            "--height", help="Slice height in metres for .pgm/.png (default: mid-height)."
+            "--height",
+            help="Slice height in metres for .pgm/.png (default: the layer the most rays "
+            "crossed, as in overview.png and report.html).",
         ),
     ] = None,
     resolution: Annotated[

@@ -41,7 +41,7 @@ def plan_command(
 ) -> None:
     """Plan a collision-free, dynamically feasible trajectory (A* + B-spline, ESDF-free).
 
-    Writes plan.csv (50 Hz setpoints), plan.json and plan.png; with --pairs, pairs.csv and pairs.json. Exit code 3 when the query has no answer (start/goal outside the map, in an obstacle, or unreachable).
+    Writes plan.csv (50 Hz setpoints), plan.json, plan.png and plan.html; with --pairs, pairs.csv, pairs.json and plan.html. Exit code 3 when the query has no answer (start/goal outside the map, in an obstacle, or unreachable).
 
     On a bare point cloud, unknown space inside the map's box counts as free (a cloud carries no free-space information); on an OctoMap with free cells, unknown stays blocked.
     """
@@ -109,7 +109,7 @@ def plan_command(
 
         rows, interrupted = run_queries(pmap, queries, cfg, progress=progress)
         extra.update(seed=seed, interrupted=interrupted, region_enclosed=pmap.query_region()[1])
-        write_query_table(rows, od, pairs, extra=extra)
+        write_query_table(rows, od, pairs, extra=extra, pmap=pmap)
     if interrupted:
         raise Interrupted(f"stopped after {len(rows)} of {pairs} queries; saved in {out}")
     good = [r.planning_ms for r in rows if r.success and r.planning_ms is not None]

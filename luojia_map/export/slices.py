@@ -12,12 +12,16 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from luojia_map.errors import InputError
 from luojia_map.grid.dense import FREE, OCCUPIED, DenseGrid
 from luojia_map.outputs import atomic_path, write_text_atomic
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
 
@@ -39,12 +43,25 @@ def z_range(dense: DenseGrid) -> tuple[float, float]:
 
 
 def default_height(dense: DenseGrid) -> float:
-    """Middle of the occupied cells' z extent (for a room: between floor and ceiling)."""
-    occ = np.flatnonzero(dense.occupied.any(axis=(0, 1)))
-    if len(occ) == 0:
-        lo, hi = z_range(dense)
-        return 0.5 * (lo + hi)
-    k = 0.5 * (occ[0] + occ[-1] + 1)
+    """The one default slice height of every picture (overview.png, export, report.html).
+
+    The centre of the z layer that the most rays crossed (the most free cells): the band of
+    the sensor's own height, where walls, trunks and vehicles cut the scan lines and the
+    free space the run saw is widest. It needs no trajectory, so a bare ``.bt`` gets the
+    same slice as its map folder. The middle of the occupied cells' z extent (the earlier
+    export rule) slices an outdoor map through the ground rings; the median path height
+    falls on a cell boundary a LiDAR-only run's scan plane hardly leaves. A grid without
+    free cells (from a bare cloud) falls back to the middle of its occupied extent.
+    """
+    free = (dense.states == FREE).sum(axis=(0, 1))
+    if free.any():
+        k = int(np.argmax(free)) + 0.5
+    else:
+        occ = np.flatnonzero(dense.occupied.any(axis=(0, 1)))
+        if len(occ) == 0:
+            lo, hi = z_range(dense)
+            return 0.5 * (lo + hi)
+        k = 0.5 * (occ[0] + occ[-1] + 1)
     return float(dense.origin[2] + k * dense.resolution)
 
 
@@ -101,13 +118,33 @@ def write_pgm_yaml(
     return img
 
 
-def draw_slice(ax, dense: DenseGrid, height: float | None = None, title: bool = True) -> SliceImage:
-    """Draw a slice on a matplotlib Axes (occupied black, free white, unknown grey), metres."""
+#: How each cell state is drawn: (PGM value, legend label); unknown is explained, not guessed.
+SLICE_LEGEND = (
+    (PGM_OCCUPIED, "occupied"),
+    (PGM_FREE, "free (a ray passed)"),
+    (PGM_UNKNOWN, "unknown (no ray reached it)"),
+)
+
+
+def draw_slice(
+    ax: Axes, dense: DenseGrid, height: float | None = None, title: bool = True
+) -> SliceImage:
+    """Draw a slice on a matplotlib Axes (occupied black, free white, unknown grey), metres.
+
+    A legend names the three shades, so the grey of cells no ray reached is not taken for
+    "free" or "wall".
+    """
+    from matplotlib.patches import Patch
+
     img = slice_image(dense, height)
     ax.imshow(img.pixels, cmap="gray", vmin=0, vmax=255, extent=img.extent, interpolation="nearest")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
+    shades = [
+        Patch(facecolor=str(v / 255), edgecolor="0.4", label=name) for v, name in SLICE_LEGEND
+    ]
+    ax.legend(handles=shades, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8)
     if title:
         ax.set_title(f"occupancy at z = {img.height:.2f} m")
     return img

@@ -1,4 +1,5 @@
-"""Files a plan produces: setpoints CSV, summary JSON, a top/side view PNG; query tables."""
+"""Files a plan produces: setpoints CSV, summary JSON, a top/side view PNG, plan.html; query
+tables (and their plan.html)."""
 
 from __future__ import annotations
 
@@ -19,8 +20,8 @@ from luojia_map.plan.result import PlanResult
 if TYPE_CHECKING:
     from luojia_map.evaluation.results import JsonObject, JsonValue
 
-PLAN_FILES = ("plan.csv", "plan.json", "plan.png")
-QUERY_FILES = ("pairs.csv", "pairs.json")
+PLAN_FILES = ("plan.csv", "plan.json", "plan.png", "plan.html")
+QUERY_FILES = ("pairs.csv", "pairs.json", "plan.html")
 CSV_HEADER = "t,x,y,z,vx,vy,vz,ax,ay,az,yaw"
 QUERY_COLUMNS = (
     "query",
@@ -58,7 +59,11 @@ def setpoints_csv(result: PlanResult) -> str:
 
 def plot_plan(result: PlanResult, pmap: PlanningMap, path: str | os.PathLike[str]) -> None:
     """Top (x-y) and side (x-z) views of the map slice the plan flies through: occupied
-    (dark) and inflated (light) cells, the A* path and the trajectory coloured by speed."""
+    (dark) and inflated (light) cells, the A* path and the trajectory coloured by speed.
+
+    The legend names both shades and the title says which cells are drawn (those within
+    ±0.4 m of the path across the view), so a light cell reads as "too close to fly", not
+    as a wall."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -88,12 +93,19 @@ def plot_plan(result: PlanResult, pmap: PlanningMap, path: str | os.PathLike[str
             fig.colorbar(sc, ax=ax, label="speed (m/s)")
         for p, mk, name in ((result.start, "o", "start"), (result.goal, "*", "goal")):
             ax.plot(p[a], p[b], mk, c="tab:red", ms=9, label=name)
-        ax.set_title(title)
+        ax.set_title(f"{title}: cells within ±0.4 m of the path")
         ax.set_xlabel("xyz"[a] + " (m)")
         ax.set_ylabel("xyz"[b] + " (m)")
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
+    from matplotlib.patches import Patch
+
+    shades = [
+        Patch(facecolor=plt.get_cmap("Greys")(2 / 2.5), label="occupied cell"),
+        Patch(facecolor=plt.get_cmap("Greys")(1 / 2.5), label="inflated: within the margin"),
+    ]
+    handles, _ = axes[0].get_legend_handles_labels()
+    axes[0].legend(handles=handles + shades, loc="best", fontsize=8)
     status = "ok" if result.success else f"FAILED: {result.message}"
     fig.suptitle(
         f"luojia plan: {result.length_m:.2f} m, {result.duration_s:.2f} s, "
@@ -151,7 +163,7 @@ def write_plan_outputs(
     force: bool = False,
     extra: Mapping[str, JsonValue] | None = None,
 ) -> dict[str, Path]:
-    """Write plan.csv (only for a successful plan), plan.json and plan.png atomically.
+    """Write plan.csv (only for a successful plan), plan.json, plan.png and plan.html atomically.
 
     ``pmap`` defaults to the map the result was planned on. Refuses to overwrite without
     ``force`` (OutputError); ``extra`` is merged into plan.json (e.g. the map's path).
@@ -167,6 +179,9 @@ def write_plan_outputs(
         paths["json"] = write_json_atomic(out.file("plan.json"), doc)
         plot_plan(result, pmap, out.file("plan.png"))
         paths["png"] = out.file("plan.png")
+        from luojia_map.report.plan_page import plan_page_html
+
+        paths["html"] = write_text_atomic(out.file("plan.html"), plan_page_html(result, pmap))
     return paths
 
 
@@ -287,18 +302,26 @@ def write_query_table(
     out: OutputDir,
     requested: int,
     extra: Mapping[str, JsonValue] | None = None,
+    pmap: PlanningMap | None = None,
 ) -> dict[str, Path]:
-    """pairs.csv (one row a query) and pairs.json (the summary), atomically, into ``out``."""
+    """pairs.csv (one row a query) and pairs.json (the summary), atomically, into ``out``;
+    with the ``pmap`` the queries ran on, their page plan.html too."""
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(QUERY_COLUMNS)
     writer.writerows(r.csv_cells() for r in rows)
     summary = summarise_queries(rows, requested)
     summary.update(extra or {})
-    return {
+    paths = {
         "csv": write_text_atomic(out.file("pairs.csv"), buf.getvalue()),
         "json": write_json_atomic(out.file("pairs.json"), summary),
     }
+    if pmap is not None:
+        from luojia_map.report.plan_page import pairs_page_html
+
+        page = pairs_page_html(rows, summary, pmap)
+        paths["html"] = write_text_atomic(out.file("plan.html"), page)
+    return paths
 
 
 def _cell(v: float | int | bool | str | None) -> str | int | bool:

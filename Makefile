@@ -16,6 +16,11 @@ $(BIN)/luojia: pyproject.toml setup.py $(wildcard luojia_map/csrc/*.cpp luojia_m
 		if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq g++ >/dev/null; \
 		else echo "the compiled core needs g++: sudo apt-get install g++"; fi; \
 	fi
+	@# the browser tests open report.html in Debian's headless chromium (no browser download)
+	@if ! command -v chromium >/dev/null 2>&1; then \
+		if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq chromium >/dev/null; \
+		else echo "the browser tests need chromium: sudo apt-get install chromium"; fi; \
+	fi
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e ".[dev]"

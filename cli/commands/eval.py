@@ -64,9 +64,9 @@ def eval_command(
         bool, typer.Option("--force", help="Discard the results already in --out.")
     ] = False,
 ) -> None:
-    """Evaluate methods on every sequence of a suite (results.json, results.md, plots)."""
+    """Evaluate methods on every sequence of a suite (results.json, results.md, report.html, plots)."""
     from luojia_map.evaluation.manifest import load_manifest
-    from luojia_map.evaluation.reporting import RESULTS_MD, accuracy_table
+    from luojia_map.evaluation.reporting import RESULTS_MD, accuracy_table, write_suite_page
     from luojia_map.evaluation.runner import EvalOptions, run_suite
 
     suite = load_manifest(manifest)
@@ -90,8 +90,9 @@ def eval_command(
     finally:
         if bar.live.is_started:  # stopping a bar never shown would print a blank line
             bar.stop()
+    page = write_suite_page(suite, out, results)
     console.print(
-        f"ATE [m] / RPE [%] / RPE [deg/m] per cell; full report in {out / RESULTS_MD}",
+        f"ATE [m] / RPE [%] / RPE [deg/m] per cell; full report in {out / RESULTS_MD} and {page}",
         markup=False,
         highlight=False,
     )

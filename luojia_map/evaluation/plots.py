@@ -1,5 +1,8 @@
 """Figures of an evaluation: trajectory overlays, error over time, a suite summary.
 
+:func:`sequence_view` gathers what a sequence's figures show (its ground truth and every
+scored method's evaluation); the PNGs here and the suite's report.html draw from it.
+
 Built on ``matplotlib.figure.Figure`` (Agg canvas) rather than pyplot, so nothing global is
 touched and it works headless in worker processes. Files are written atomically.
 """
@@ -8,20 +11,56 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from luojia_map.errors import InputError
+from luojia_map.evaluation.manifest import Sequence
 from luojia_map.evaluation.metrics import Evaluation
 from luojia_map.evaluation.results import EvalCell
+from luojia_map.evaluation.scoring import Scorer
+from luojia_map.evaluation.trajectory_io import read_tum
 from luojia_map.outputs import atomic_path
 from luojia_map.types import Trajectory
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2")
+#: One colour per method, in table order, on every figure (PNGs and report.html).
+METHOD_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2")
+
+
+@dataclass(frozen=True)
+class SequenceView:
+    """A sequence's ground truth and each scored method's evaluation, in table order."""
+
+    name: str
+    ground_truth: Trajectory
+    evaluations: dict[str, Evaluation]
+
+
+def sequence_view(
+    scorer: Scorer, seq: Sequence, cells: list[EvalCell], out: Path
+) -> SequenceView | None:
+    """The evaluations of ``seq``'s scored cells (trajectories under ``out``); None if there is
+    no ground truth or no cell could be scored."""
+    gt = scorer.ground_truth(seq)
+    if gt is None:
+        return None
+    evals: dict[str, Evaluation] = {}
+    for c in cells:
+        if c.sequence != seq.name or not c.ok or not c.trajectory:
+            continue
+        try:
+            ev = scorer.evaluate(seq, read_tum(out / c.trajectory))
+        except InputError:
+            continue
+        if ev is not None:
+            evals[c.method] = ev
+    return SequenceView(seq.name, gt, evals) if evals else None
 
 
 def _figure(w: float, h: float) -> Figure:
@@ -44,7 +83,7 @@ def plot_overlay(title: str, gt: Trajectory, evals: Mapping[str, Evaluation], pa
     ax_xy.plot(gt.positions[:, 0], gt.positions[:, 1], color="k", lw=2.2, label="ground truth")
     ax_z.plot(gt.stamps - t0, gt.positions[:, 2], color="k", lw=2.2, label="ground truth")
     for k, (name, ev) in enumerate(evals.items()):
-        c = _COLORS[k % len(_COLORS)]
+        c = METHOD_COLORS[k % len(METHOD_COLORS)]
         p = ev.ate.aligned_positions
         label = f"{name} (ATE {ev.ate.rmse:.3f} m)"
         ax_xy.plot(p[:, 0], p[:, 1], color=c, lw=1.2, label=label)
@@ -64,7 +103,7 @@ def plot_errors(title: str, evals: Mapping[str, Evaluation], path: Path) -> Path
     ax_ate, ax_rpe = fig.subplots(1, 2)
     t0 = min((float(ev.ate.stamps[0]) for ev in evals.values()), default=0.0)
     for k, (name, ev) in enumerate(evals.items()):
-        c = _COLORS[k % len(_COLORS)]
+        c = METHOD_COLORS[k % len(METHOD_COLORS)]
         ax_ate.plot(ev.ate.stamps - t0, ev.ate.errors, color=c, lw=1.2, label=name)
         if len(ev.rpe.pairs):
             pct = ev.rpe.trans_errors_m / ev.rpe.delta_m * 100.0
@@ -103,7 +142,7 @@ def plot_summary(
     width = 0.8 / max(1, len(methods))
     figures = (ax_ate, "ate_rmse_m"), (ax_rpe, "rpe_trans_pct")
     for k, m in enumerate(methods):
-        c = _COLORS[k % len(_COLORS)]
+        c = METHOD_COLORS[k % len(METHOD_COLORS)]
         xs = x - 0.4 + width * (k + 0.5)
         for ax, key in figures:
             vals = [_figure_of(by.get((s, m)), key) for s in sequences]

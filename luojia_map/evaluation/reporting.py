@@ -1,4 +1,4 @@
-"""The suite's tables as data (accuracy, speed) and ``results.md``, one rendering of them.
+"""The suite's tables as data (accuracy, speed), ``results.md`` and ``report.html``.
 
 A :class:`Table` holds the text of every cell and which cell of a row is best, so the CLI can
 show the same table (with the best cell marked) without reading back the markdown.
@@ -9,10 +9,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
+from luojia_map.evaluation.manifest import Suite
 from luojia_map.evaluation.results import EvalCell, SuiteResults
 
 RESULTS_MD = "results.md"
+SUITE_PAGE = "report.html"
 
 #: A failure's message is cut to this many characters in results.md (the full text and
 #: the traceback stay in results.json).
@@ -147,3 +150,27 @@ def results_markdown(results: SuiteResults) -> str:
             parts.append(f"- **{c.sequence} × {c.method}** ({c.status}): {err}")
         parts.append("")
     return "\n".join(parts) + "\n"
+
+
+def write_suite_page(suite: Suite, out: Path, results: SuiteResults) -> Path:
+    """``report.html`` in the suite's output folder: the tables, then per sequence its
+    trajectories against ground truth and APE/RPE plots (written atomically)."""
+    from luojia_map.evaluation.plots import sequence_view
+    from luojia_map.evaluation.scoring import Scorer
+    from luojia_map.outputs import write_text_atomic
+    from luojia_map.report.eval_page import suite_page_html
+
+    st = results.settings
+    scorer = Scorer(max_diff=st.max_diff, delta_m=st.rpe_delta_m)
+    seqs = {s.name: s for s in suite.sequences}
+    views = [
+        v
+        for v in (
+            sequence_view(scorer, seqs[name], results.cells, out)
+            for name in results.sequences
+            if name in seqs
+        )
+        if v is not None
+    ]
+    tables = (accuracy_table(results), speed_table(results))
+    return write_text_atomic(out / SUITE_PAGE, suite_page_html(results, tables, views))

@@ -35,7 +35,6 @@ from luojia_map.evaluation.executors import (
 )
 from luojia_map.evaluation.manifest import Sequence, Suite
 from luojia_map.evaluation.methods import DEFAULT_METHODS, check_available, method_label, setup_of
-from luojia_map.evaluation.metrics import Evaluation
 from luojia_map.evaluation.reporting import RESULTS_MD, results_markdown
 from luojia_map.evaluation.results import (
     RESULTS_JSON,
@@ -224,23 +223,12 @@ class _SuiteRun:
     # -- figures and report ------------------------------------------------------------------
     def plot_sequence(self, seq: Sequence) -> None:
         """Overlay and error plots of every scored cell of ``seq``."""
-        from luojia_map.evaluation.plots import plot_errors, plot_overlay
+        from luojia_map.evaluation.plots import plot_errors, plot_overlay, sequence_view
 
-        gt = self.scorer.ground_truth(seq)
-        if gt is None:
+        view = sequence_view(self.scorer, seq, self.results.cells, self.out)
+        if view is None:
             return
-        evals: dict[str, Evaluation] = {}
-        for c in self.results.cells:
-            if c.sequence != seq.name or not c.ok or not c.trajectory:
-                continue
-            try:
-                ev = self.scorer.evaluate(seq, read_tum(self.out / c.trajectory))
-            except InputError:
-                continue
-            if ev is not None:
-                evals[c.method] = ev
-        if not evals:
-            return
+        gt, evals = view.ground_truth, view.evaluations
         plot_overlay(seq.name, gt, evals, self.out / "plots" / f"{seq.name}_overlay.png")
         plot_errors(seq.name, evals, self.out / "plots" / f"{seq.name}_errors.png")
 

@@ -410,7 +410,7 @@ def degeneracy_section(data: MapData) -> Section:
         "layout": layout(
             "Degeneracy over the run (low = the scan could not fix a direction)",
             xaxis=axis("time since the first scan [s]"),
-            yaxis=axis("λmin per residual (log)", type="log"),
+            yaxis=axis("λmin per residual [unitless] (log scale)", type="log"),
             shapes=shapes,
         ),
     }

@@ -171,7 +171,8 @@ def layout(title: str, **more: Any) -> dict[str, Any]:
 def stacked(n: int, gap: float = 0.08) -> list[tuple[float, float]]:
     """Vertical domains of ``n`` subplots sharing the figure's height, the first on top."""
     h = (1.0 - gap * (n - 1)) / n
-    return [(1.0 - (i + 1) * h - i * gap, 1.0 - i * h - i * gap) for i in range(n)]
+    tops = [1.0 - i * (h + gap) for i in range(n)]
+    return [(max(0.0, round(top - h, 6)), round(top, 6)) for top in tops]
 
 
 # ------------------------------------------------------------------------------------ page

@@ -39,8 +39,10 @@ def thin_cloud(points: np.ndarray, cap: int = MAX_CLOUD_POINTS) -> tuple[np.ndar
     extent = np.maximum(pts.max(axis=0) - lo, 1e-3)
     voxel = float(np.cbrt(np.prod(extent) / cap))
     while True:
-        keys = np.floor((pts - lo) / voxel).astype(np.int64)
-        _, first = np.unique(keys, axis=0, return_index=True)
+        cells = np.floor((pts - lo) / voxel).astype(np.int64)
+        dims = cells.max(axis=0) + 1
+        keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+        _, first = np.unique(keys, return_index=True)
         if len(first) <= cap:
             return np.sort(first), voxel
         voxel *= max(1.1, float(np.sqrt(len(first) / cap)))

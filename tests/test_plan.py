@@ -439,7 +439,7 @@ def test_library_api_for_the_demo(tmp_path) -> None:
     result = plan_path(grid, (1.0, 3.0, 1.2), (6.0, 3.5, 1.2), PlanConfig(max_vel=1.0))
     assert result.success and result.max_speed <= 1.0 * 1.05
     paths = write_plan_outputs(result, tmp_path / "demo")
-    assert set(paths) == {"csv", "json", "png"}
+    assert set(paths) == {"csv", "json", "png", "html"}
     rows = np.loadtxt(paths["csv"], delimiter=",", skiprows=1)
     assert rows.shape[1] == 11 and len(rows) == len(result.samples.t)
     with pytest.raises(OutputError):

@@ -25,6 +25,7 @@ from luojia_map.report.scene import (
     cloud_trace,
     marker_trace,
     path_trace,
+    points_trace,
     scene_figure,
     thin_cloud,
 )
@@ -64,17 +65,8 @@ def plan_scene(result: PlanResult, pmap: PlanningMap) -> Figure:
     if len(pts):
         traces.append(_map_trace(pts))
     if len(result.path):
-        traces.append(
-            {
-                "type": "scatter3d",
-                "mode": "lines",
-                "name": "A* path",
-                "x": result.path[:, 0],
-                "y": result.path[:, 1],
-                "z": result.path[:, 2],
-                "line": {"color": "#2ca02c", "width": 3, "dash": "dash"},
-            }
-        )
+        line = {"color": "#2ca02c", "width": 3, "dash": "dash"}
+        traces.append(points_trace(result.path, "A* path", "lines", line=line))
     if len(s.pos):
         speed = np.linalg.norm(s.vel, axis=1)
         traces.append(
@@ -211,18 +203,8 @@ def pairs_scene(rows: Sequence[QueryRow], pmap: PlanningMap) -> Figure:
         seg = np.full((3 * len(chosen), 3), np.nan)
         for k, r in enumerate(chosen):  # per query (a few hundred), not per point
             seg[3 * k], seg[3 * k + 1] = r.start, r.goal
-        traces.append(
-            {
-                "type": "scatter3d",
-                "mode": "lines+markers",
-                "name": f"{name} ({len(chosen)})",
-                "x": seg[:, 0],
-                "y": seg[:, 1],
-                "z": seg[:, 2],
-                "line": {"color": colour, "width": 3},
-                "marker": {"size": 2.5, "color": colour},
-            }
-        )
+        style = {"line": {"color": colour, "width": 3}, "marker": {"size": 2.5, "color": colour}}
+        traces.append(points_trace(seg, f"{name} ({len(chosen)})", "lines+markers", **style))
     return Figure("fig-pairs-3d", scene_figure("Queries in the map (start to goal)", traces), 600)
 
 

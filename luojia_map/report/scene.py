@@ -79,48 +79,38 @@ def _colour(c: Colouring, x: float, extra: dict[str, Any] | None = None) -> dict
     }
 
 
-def cloud_trace(
-    points: np.ndarray, colourings: Sequence[Colouring], name: str, size: float = 1.6
-) -> dict[str, Any]:
-    """A scatter3d of points coloured by the first colouring (colour bar on the right)."""
+def points_trace(points: np.ndarray, name: str, mode: str, **more: Any) -> dict[str, Any]:
+    """A scatter3d of (N, 3) points (``mode``: "markers", "lines", "lines+markers")."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
     return {
         "type": "scatter3d",
-        "mode": "markers",
-        "name": name,
-        "x": points[:, 0],
-        "y": points[:, 1],
-        "z": points[:, 2],
-        "marker": _colour(colourings[0], 1.0, {"size": size, "opacity": 0.85}),
-        "hoverinfo": "x+y+z",
-    }
-
-
-def path_trace(points: np.ndarray, colourings: Sequence[Colouring], name: str) -> dict[str, Any]:
-    """A scatter3d line coloured by the first colouring (its colour bar beside the cloud's)."""
-    return {
-        "type": "scatter3d",
-        "mode": "lines",
-        "name": name,
-        "x": points[:, 0],
-        "y": points[:, 1],
-        "z": points[:, 2],
-        "line": _colour(colourings[0], 1.12, {"width": 6}),
-        "hoverinfo": "x+y+z",
-    }
-
-
-def marker_trace(point: np.ndarray, name: str, symbol: str, color: str) -> dict[str, Any]:
-    """One marked position (start, end, goal) with its legend entry."""
-    p = np.asarray(point, dtype=float).reshape(1, 3)
-    return {
-        "type": "scatter3d",
-        "mode": "markers",
+        "mode": mode,
         "name": name,
         "x": p[:, 0],
         "y": p[:, 1],
         "z": p[:, 2],
-        "marker": {"size": 6, "symbol": symbol, "color": color},
+        **more,
     }
+
+
+def cloud_trace(
+    points: np.ndarray, colourings: Sequence[Colouring], name: str, size: float = 1.6
+) -> dict[str, Any]:
+    """Points coloured by the first colouring (colour bar on the right)."""
+    marker = _colour(colourings[0], 1.0, {"size": size, "opacity": 0.85})
+    return points_trace(points, name, "markers", marker=marker, hoverinfo="x+y+z")
+
+
+def path_trace(points: np.ndarray, colourings: Sequence[Colouring], name: str) -> dict[str, Any]:
+    """A line coloured by the first colouring (its colour bar beside the cloud's)."""
+    line = _colour(colourings[0], 1.12, {"width": 6})
+    return points_trace(points, name, "lines", line=line, hoverinfo="x+y+z")
+
+
+def marker_trace(point: np.ndarray, name: str, symbol: str, color: str) -> dict[str, Any]:
+    """One marked position (start, end, goal) with its legend entry."""
+    marker = {"size": 6, "symbol": symbol, "color": color}
+    return points_trace(point, name, "markers", marker=marker)
 
 
 def colour_menu(

@@ -33,8 +33,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))  # the test helpers
 
-from luojia_map.testing import measure_peak_rss  # noqa: E402
+from support.memory import measure_peak_rss  # noqa: E402
 
 MAP_POINT_BYTES = 16  # float32 x, y, z, intensity as stored per thinned-map point
 

@@ -4,7 +4,7 @@
                                               [--out results.json]
 
 For each simulator scene: a bare-cloud map sampled on the mesh, N feasible start/goal pairs
-(luojia_map.plan.scenes), then every pair planned twice on the same PlanningMap (shared
+(tests/support/plan_scenes.py), then every pair planned twice on the same PlanningMap (shared
 inflation, components and A* graph, built before timing; the two variants alternate query
 by query so both see the same load on a shared machine):
 - ``pairs``: the paper's ESDF-free collision term, {p, v} pairs from A* guide paths;
@@ -26,10 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test helpers
+
 from luojia_map.outputs import write_json_atomic
 from luojia_map.plan import PlanConfig, PlanningMap
-from luojia_map.plan.scenes import evaluate_queries, feasible_queries, scene_grid, summarise
 from luojia_map.sim import get_scene
+
+from support.plan_scenes import evaluate_queries, feasible_queries, scene_grid, summarise
 
 
 def run(scenes: list[str], n: int, seed: int) -> dict:

@@ -23,7 +23,8 @@ from luojia_map.evaluation.results import RESULTS_JSON
 from luojia_map.evaluation.runner import EvalOptions, run_suite
 from luojia_map.evaluation.trajectory_io import read_tum, write_tum
 
-REPO = Path(__file__).resolve().parents[1]
+from support.paths import REPO
+
 REPLAY, NOISY = "test_eval_fakes:Replay", "test_eval_fakes:Noisy"
 PNG = b"\x89PNG\r\n\x1a\n"
 

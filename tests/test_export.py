@@ -20,6 +20,8 @@ from luojia_map.grid.load import load_cloud, load_grid
 from luojia_map.grid.occupancy import OccupancyGrid
 from luojia_map.grid.octomap import read_bt, write_bt
 
+from support.paths import REAL_DATA as REAL
+
 
 @pytest.fixture(scope="module")
 def cloud() -> tuple[np.ndarray, np.ndarray]:
@@ -314,9 +316,6 @@ def test_cli_unreadable_and_empty_inputs(tmp_path: Path, capsys) -> None:
     assert run(["grid", str(junk), "--out", str(tmp_path / "o.pgm")]) == 2
     assert "use .bt or .ot" in capsys.readouterr().err
     assert not (tmp_path / "o.pcd").exists()
-
-
-REAL = Path(__file__).parents[1].parent / "shared/data/real"
 
 
 def test_real_vlp16_scan_to_grid_and_las(tmp_path: Path) -> None:

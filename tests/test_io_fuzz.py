@@ -27,8 +27,7 @@ from luojia_map.io.codec import encode_custom_ros1
 from luojia_map.types import LidarScan
 
 from support.io_streams import random_mid360_messages, write_pcd
-
-REAL = Path(__file__).parents[1].parent / "shared/data/real"
+from support.paths import REAL_DATA as REAL
 
 
 def read_outcome(path: Path, messages: Counter | None = None) -> tuple[int, str | None]:

@@ -15,7 +15,8 @@ from luojia_cli.main import run
 from luojia_map.io import open_recording
 from luojia_map.types import ImuSample, LidarScan
 
-REAL = Path(__file__).parents[1].parent / "shared/data/real"
+from support.paths import REAL_DATA as REAL
+
 pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"real recordings not found at {REAL}")
 
 

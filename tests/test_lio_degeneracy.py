@@ -15,8 +15,9 @@ from luojia_map.config import MapConfig
 from luojia_map.lio.ieskf import iterated_update, remove_degenerate
 from luojia_map.lio.odometry import LioOdometry
 from luojia_map.lio.state import DIM, POS, VEL, NavState
-from luojia_map.lio.synthetic import AnalyticMotion, synthetic_messages
 from luojia_map.types import LidarScan
+
+from support.box_world import AnalyticMotion, synthetic_messages
 
 
 def _corridor_measure(rng: np.random.Generator, truth_p: np.ndarray, n: int = 400):

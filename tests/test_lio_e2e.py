@@ -7,10 +7,11 @@ import pytest
 
 from luojia_map.config import MapConfig
 from luojia_map.geometry import umeyama
-from luojia_map.lio.synthetic import synthetic_messages
 from luojia_map.pipeline import MessageStream, run_odometry
 from luojia_map.sim import simulate
 from luojia_map.types import ImuSample, LidarScan
+
+from support.box_world import synthetic_messages
 
 
 def ate(est: np.ndarray, gt: np.ndarray) -> float:
@@ -109,7 +110,7 @@ def _messy_stream():
 
 
 def test_messy_input_survives_with_warnings() -> None:
-    from luojia_map.lio.synthetic import AnalyticMotion
+    from support.box_world import AnalyticMotion
 
     res = run_odometry(MessageStream.of(_messy_stream()), MapConfig())
     w = " | ".join(res.warnings)
@@ -125,7 +126,7 @@ def test_messy_input_survives_with_warnings() -> None:
 
 
 def test_lidar_without_imu_and_imu_without_lidar() -> None:
-    from luojia_map.lio.synthetic import AnalyticMotion
+    from support.box_world import AnalyticMotion
 
     only_lidar = (
         m
@@ -148,7 +149,7 @@ def test_lidar_without_imu_and_imu_without_lidar() -> None:
 
 def test_featureless_corridor_is_flagged_degenerate_and_imu_carries() -> None:
     """Two walls, floor and ceiling, no ends: translation along x is unobservable."""
-    from luojia_map.lio.synthetic import AnalyticMotion, BoxWorld
+    from support.box_world import AnalyticMotion, BoxWorld
 
     world = BoxWorld(room=((-500.0, -1.5, -1.2), (500.0, 1.5, 1.8)), boxes=())
     motion = AnalyticMotion(pos_amp=(1.0, 0.3, 0.2), ang_amp=(0.3, 0.1, 0.1))

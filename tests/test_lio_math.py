@@ -17,9 +17,10 @@ from luojia_map.lio.ieskf import (
 from luojia_map.lio.init import align_to_z, static_init
 from luojia_map.lio.scan import preprocess, undistort
 from luojia_map.lio.state import DIM, NavState, boxminus, boxplus
-from luojia_map.lio.synthetic import AnalyticMotion
 from luojia_map.native import core
 from luojia_map.types import LidarScan
+
+from support.box_world import AnalyticMotion
 
 
 def _random_state(rng: np.random.Generator) -> NavState:

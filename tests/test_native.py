@@ -23,7 +23,6 @@ from luojia_map.lio.ieskf import ImuNoise, Segments, propagate
 from luojia_map.lio.matching import PointToPlane
 from luojia_map.lio.scan import preprocess, undistort
 from luojia_map.lio.state import DIM, NavState
-from luojia_map.lio.synthetic import AnalyticMotion
 from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample
 from luojia_map.pipeline import MessageStream, run_odometry
 from luojia_map.sim import simulate
@@ -31,6 +30,7 @@ from luojia_map.types import LidarScan
 
 from reference import matching as ref_matching
 from reference.core import use_reference_core
+from support.box_world import AnalyticMotion
 
 
 def _both(fn: Callable[[], Any]) -> tuple[Any, Any]:

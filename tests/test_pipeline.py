@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,19 +22,14 @@ from luojia_map.geometry import umeyama
 from luojia_map.lio.odometry import STAGES
 from luojia_map.pipeline import default_out_dir, run_mapping
 
-REPO = Path(__file__).resolve().parents[1]
-LUOJIA = REPO / ".venv" / "bin" / "luojia"
+from support.cli import LUOJIA
 
 
 @pytest.fixture(scope="module")
-def lab_bag(tmp_path_factory) -> Path:
-    from luojia_map.sim import simulate_to_file
-
+def lab_bag(sim_bags: Callable[..., Path]) -> Path:
     # one 60 s recording serves every test here (the others stop early with max_scans); the
     # interruption test needs its 600 scans to outlast a second of the compiled core
-    out = tmp_path_factory.mktemp("lio_bag") / "lab.bag"
-    simulate_to_file("lab", out, "gentle", 60.0, 0)
-    return out
+    return sim_bags("lab", 60.0)
 
 
 def _read_tum(path: Path) -> np.ndarray:
@@ -290,9 +286,10 @@ def test_interrupt_keeps_what_is_done(lab_bag: Path, tmp_path: Path, sig: signal
 
 def test_reading_error_mid_stream_keeps_scans_before_it() -> None:
     from luojia_map.errors import RecordingError
-    from luojia_map.lio.synthetic import synthetic_messages
     from luojia_map.pipeline import MessageStream, run_odometry
     from luojia_map.types import LidarScan
+
+    from support.box_world import synthetic_messages
 
     def broken():
         for m in synthetic_messages(duration=4.0, points_per_scan=2000, seed=1):
@@ -315,8 +312,9 @@ def iter_raise():
 
 
 def test_grid_builder_gets_deskewed_world_points_on_the_surfaces() -> None:
-    from luojia_map.lio.synthetic import BoxWorld, synthetic_messages
     from luojia_map.pipeline import MessageStream, run_odometry
+
+    from support.box_world import BoxWorld, synthetic_messages
 
     class Recorder:
         def __init__(self) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import open3d as o3d
@@ -12,7 +11,8 @@ import pytest
 from luojia_map.config import MapConfig
 from luojia_map.pipeline import run_mapping
 
-REAL = Path(__file__).parents[1].parent / "shared/data/real"
+from support.paths import REAL_DATA as REAL
+
 pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"real recordings not found at {REAL}")
 
 

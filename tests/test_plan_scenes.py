@@ -1,7 +1,7 @@
 """The planner on the simulator's lab and cave, judged by the true scene mesh.
 
 Maps are bare clouds sampled on the mesh surface; queries are feasible start/goal pairs in
-the scene's free space (see luojia_map.plan.scenes). A query succeeds when the planner
+the scene's free space (see support/plan_scenes.py). A query succeeds when the planner
 returns a trajectory AND the scene's signed distance stays positive along it.
 """
 
@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from luojia_map.plan import PlanConfig, PlanningMap
-from luojia_map.plan.scenes import evaluate_queries, feasible_queries, scene_grid, summarise
+
+from support.plan_scenes import evaluate_queries, feasible_queries, scene_grid, summarise
 
 sim = pytest.importorskip("luojia_map.sim")
 

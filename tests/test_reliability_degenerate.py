@@ -21,8 +21,11 @@ from luojia_map.geometry import umeyama
 from luojia_map.io import open_recording, write_recording
 from luojia_map.pipeline import MessageStream, OdometryResult, run_odometry
 from luojia_map.sim import simulate
-from luojia_map.testing import blind_scans, check_map_folder, drop_imu, only, run_cli
 from luojia_map.types import ImuSample, LidarScan
+
+from support.cli import run_cli
+from support.map_folder import check_map_folder
+from support.stream_edits import blind_scans, drop_imu, only
 
 LAB_S = 8.0  # 2 s at rest, then 6 s of flight: 80 scans
 

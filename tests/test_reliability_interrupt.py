@@ -19,14 +19,11 @@ import pytest
 
 from luojia_cli.main import run as cli_run
 from luojia_map.geometry import umeyama
-from luojia_map.testing import CliRun, check_map_folder, leftovers, read_tum_strict, sim_bag
+
+from support.cli import CliRun
+from support.map_folder import check_map_folder, leftovers, read_tum_strict
 
 LAB_SCANS = 250  # a 25 s lab flight at 10 Hz
-
-
-@pytest.fixture(scope="module")
-def lab_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return sim_bag(tmp_path_factory.getbasetemp() / "reliability-data", "lab", 25.0)
 
 
 def _stop(run: CliRun, how: str) -> int:

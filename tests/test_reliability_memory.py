@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from luojia_map.testing import measure_peak_rss
+from support.memory import measure_peak_rss
 
 #: Generous per-point cost of the thinned map in memory: float64 xyz + intensity, the voxel
 #: hash entry and the KD-tree share (the PLY on disk is 16 B/point).

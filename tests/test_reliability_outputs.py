@@ -19,15 +19,12 @@ from luojia_cli.main import run
 from luojia_map.errors import Interrupted, OutputError, RecordingError
 from luojia_map.io import write_recording
 from luojia_map.pipeline import run_mapping
-from luojia_map.testing import CliRun, check_map_folder, leftovers, run_cli, sim_bag, snapshot
 from luojia_map.types import ImuSample, LidarScan
 
+from support.cli import CliRun, run_cli
+from support.map_folder import check_map_folder, leftovers, snapshot
+
 LOCK = ".luojia.lock"
-
-
-@pytest.fixture(scope="module")
-def lab_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return sim_bag(tmp_path_factory.getbasetemp() / "reliability-data", "lab", 25.0)
 
 
 @pytest.fixture(scope="module")

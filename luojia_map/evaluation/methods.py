@@ -436,8 +436,3 @@ def check_available(specs: list[str]) -> None:
                 raise InputError(why)
         else:
             resolve_method(spec)
-
-
-def available_methods() -> dict[str, str]:
-    """Every registered method with "" if it can run here, else the reason it cannot."""
-    return {name: m.available()[1] for name, m in METHODS.items()}

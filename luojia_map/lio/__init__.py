@@ -13,8 +13,7 @@ normal equations) are the compiled core's (:mod:`luojia_map.native`).
 - :mod:`.predictor`: the motion prior, chosen once (IMU propagation or constant velocity);
 - :mod:`.fit`: one scan registered under one hypothesis (predict, deskew, downsample, match);
 - :mod:`.diagnostics`: the run's problem counts and warning texts;
-- :mod:`.odometry`: the streaming engine used by :mod:`luojia_map.pipeline`;
-- :mod:`.synthetic`: an analytic box world for tests.
+- :mod:`.odometry`: the streaming engine used by :mod:`luojia_map.pipeline`.
 """
 
 from luojia_map.lio.ieskf import ImuNoise, iterated_update, measurement_gain, propagate, state_gain

@@ -13,8 +13,7 @@ inflation, the connected components and the A* graph so many queries on one map 
   :mod:`~luojia_map.plan.lbfgs`, :mod:`~luojia_map.plan.optimise`: the optimisation;
 * :mod:`~luojia_map.plan.planner`: ``plan_path``, the pipeline of one query;
 * :mod:`~luojia_map.plan.result`: the typed result and its plan.json form;
-* :mod:`~luojia_map.plan.outputs`, :mod:`~luojia_map.plan.batch`: files, many queries;
-* :mod:`~luojia_map.plan.scenes`: queries on the simulator's scenes, judged by the true mesh.
+* :mod:`~luojia_map.plan.outputs`, :mod:`~luojia_map.plan.batch`: files, many queries.
 """
 
 from luojia_map.plan.batch import random_queries, run_queries

@@ -1,6 +1,6 @@
 """Random MID-360-shaped message streams and a PCD writer, for the reader tests and benchmark.
 
-Not a simulator (see ``luojia_map.sim``) nor the geometric stream of ``lio.synthetic`` (a box
+Not a simulator (see ``luojia_map.sim``) nor the geometric stream of :mod:`.box_world` (a box
 world seen along a trajectory): points here are random, but shaped like the MID-360's output
 (per-point offsets over 0.1 s, reflectivity 0..255, tags, 4 lines, some zero points marking
 missing returns), and the IMU is at rest, so readers can be checked exactly against what was

@@ -36,6 +36,9 @@ lint: setup
 	$(BIN)/ruff check luojia_map cli tests benchmarks
 	$(BIN)/ruff format --check luojia_map cli tests benchmarks
 	$(BIN)/clang-format --dry-run --Werror luojia_map/csrc/*.cpp luojia_map/csrc/*.hpp
+	@# mypy finds the CLI (./cli) by its installed name through this link (see pyproject)
+	@mkdir -p build/mypy && ln -sfn ../../cli build/mypy/luojia_cli
+	$(BIN)/mypy
 
 bench: setup
 	$(BIN)/python benchmarks/run_all.py

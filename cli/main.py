@@ -10,6 +10,10 @@ import importlib
 import os
 import pkgutil
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 # Only the standard library is imported at module level: typer, rich, numpy and the commands
 # load inside run()'s handlers, so a Ctrl-C during start-up exits 130, not with a traceback.
@@ -58,7 +62,7 @@ def _run(argv: list[str] | None) -> int:
     return code
 
 
-def _click_exit_code(exc: Exception, err_console) -> int:
+def _click_exit_code(exc: Exception, err_console: Console) -> int:
     """Exit code for Click's own exceptions (usage errors, Exit, Abort); others are bugs.
 
     Typer vendors Click, so the classes are matched by shape rather than imported.

@@ -322,7 +322,7 @@ def _as_float_array(key: str, value: Any) -> Any:
         raise ConfigError(f"config key {key!r} must be numbers") from None
 
 
-def _shape(current: list) -> tuple[int, ...]:
+def _shape(current: list[Any]) -> tuple[int, ...]:
     import numpy as np
 
     return np.asarray(current, dtype=float).shape

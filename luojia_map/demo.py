@@ -65,7 +65,7 @@ def run_demo(
         progress=sim_progress,
     )
 
-    def map_progress(done: int, total: int, info: dict) -> None:
+    def map_progress(done: int, total: int, info: dict[str, Any]) -> None:
         report_progress("map", done, total)
 
     mapped = run_mapping(

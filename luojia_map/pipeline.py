@@ -48,7 +48,7 @@ OUTPUT_NAMES = (
     "overview.png",
 )
 
-Progress = Callable[[int, int, dict], None]
+Progress = Callable[[int, int, dict[str, Any]], None]
 
 #: The ``imu_topic`` of a :class:`MessageStream`: its IMU samples, if any, are in the stream.
 STREAM_TOPIC = "(in the stream)"
@@ -405,7 +405,7 @@ class BackgroundBuilder:
         import threading
 
         self.builder = builder
-        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._queue: queue.Queue[tuple[np.ndarray, np.ndarray] | None] = queue.Queue(maxsize=depth)
         self._error: BaseException | None = None
         self.waited_s = 0.0
         self._thread = threading.Thread(target=self._work, name="occupancy", daemon=True)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -55,7 +55,7 @@ def make_command(
     bar = make_progress("sequences")  # shown from the first report, after validation passed
     task = bar.add_task("simulating", total=None, rate="")
 
-    def progress(done: int, total: int, info: dict) -> None:
+    def progress(done: int, total: int, info: dict[str, Any]) -> None:
         if not bar.live.is_started:
             bar.start()
         bar.update(task, completed=done, total=total, rate=f"{info['sequence']} {info['status']}")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -44,7 +44,7 @@ def map_command(
     with make_progress("scans") as bar:
         task = bar.add_task("mapping", total=None, rate="")
 
-        def progress(done: int, total: int, info: dict) -> None:
+        def progress(done: int, total: int, info: dict[str, Any]) -> None:
             bar.update(
                 task,
                 completed=done,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -39,7 +39,7 @@ def simulate_command(
     with make_progress("scans") as bar:
         task = bar.add_task(f"simulating {scene}/{profile}", total=None, rate="")
 
-        def progress(done: int, total: int, info: dict) -> None:
+        def progress(done: int, total: int, info: dict[str, Any]) -> None:
             rate = done / max(time.perf_counter() - start, 1e-9)
             bar.update(task, completed=done, total=total, rate=f"{rate:.0f} scans/s")
 

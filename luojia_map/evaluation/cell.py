@@ -86,7 +86,7 @@ class CellOutcome:
         if status == "ok" and tum is None:
             return CellOutcome.failed("the method's process wrote no trajectory")
         return CellOutcome(
-            status=cast(CellStatus, status) if status in STATUSES else "failed",
+            status=status if status in STATUSES else "failed",
             stats=cast(JsonObject, stats) if isinstance(stats, dict) else {},
             error=error if isinstance(error, str) else None,
             traceback=tb if isinstance(tb, str) and tb else None,

@@ -13,7 +13,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, TypeAlias, cast
+from typing import Literal, TypeAlias
 
 from luojia_map.errors import OutputError
 
@@ -179,7 +179,7 @@ class EvalCell:
         return EvalCell(
             sequence=sequence,
             method=method,
-            status=cast(CellStatus, status),
+            status=status,
             speed=CellSpeed.from_stats(obj),
             scores=CellScores.from_json(obj),
             trajectory=_str(obj.get("trajectory")),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -109,7 +110,7 @@ def read_kitti(path: PathLike, stamps: np.ndarray | PathLike | None = None) -> T
     orth = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2))
     if (orth > 1e-3).any() or (np.linalg.det(R) <= 0).any():
         raise InputError(f"{path}: line {int(np.argmax(orth)) + 1} is not a rotation matrix")
-    meta: dict = {"format": "kitti"}
+    meta: dict[str, Any] = {"format": "kitti"}
     if stamps is None:
         t = np.arange(len(M), dtype=float)
         meta["stamps"] = "index"

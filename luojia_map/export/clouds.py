@@ -110,7 +110,9 @@ def write_ply(
     return Path(path)
 
 
-def write_pcd(path: str | os.PathLike[str], points, intensity=None) -> Path:
+def write_pcd(
+    path: str | os.PathLike[str], points: np.ndarray, intensity: np.ndarray | None = None
+) -> Path:
     data = pcd_bytes(points, intensity)
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
@@ -118,7 +120,10 @@ def write_pcd(path: str | os.PathLike[str], points, intensity=None) -> Path:
 
 
 def write_las(
-    path: str | os.PathLike[str], points, intensity=None, compress: bool | None = None
+    path: str | os.PathLike[str],
+    points: np.ndarray,
+    intensity: np.ndarray | None = None,
+    compress: bool | None = None,
 ) -> Path:
     """LAS 1.2 point format 1 (``.laz`` compressed with the lazrs backend).
 

@@ -12,12 +12,16 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from luojia_map.errors import InputError
 from luojia_map.grid.dense import FREE, OCCUPIED, DenseGrid
 from luojia_map.outputs import atomic_path, write_text_atomic
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
 
@@ -101,7 +105,9 @@ def write_pgm_yaml(
     return img
 
 
-def draw_slice(ax, dense: DenseGrid, height: float | None = None, title: bool = True) -> SliceImage:
+def draw_slice(
+    ax: Axes, dense: DenseGrid, height: float | None = None, title: bool = True
+) -> SliceImage:
     """Draw a slice on a matplotlib Axes (occupied black, free white, unknown grey), metres."""
     img = slice_image(dense, height)
     ax.imshow(img.pixels, cmap="gray", vmin=0, vmax=255, extent=img.extent, interpolation="nearest")

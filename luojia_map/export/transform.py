@@ -106,7 +106,8 @@ def _control_transform(text: str, p: Path) -> Transform:
     if missing:
         raise InputError(f"{p}: control-point CSV lacks column(s) {', '.join(missing)}")
     reader.fieldnames = fields
-    vals, names = [], []
+    vals: list[list[float]] = []
+    names: list[str] = []
     for i, row in enumerate(reader, start=2):
         try:
             vals.append([float(row[c]) for c in CONTROL_COLUMNS])

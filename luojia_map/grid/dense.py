@@ -23,7 +23,7 @@ class DenseGrid:
 
     @property
     def shape(self) -> tuple[int, int, int]:
-        return tuple(self.states.shape)  # type: ignore[return-value]
+        return tuple(self.states.shape)
 
     @property
     def occupied(self) -> np.ndarray:

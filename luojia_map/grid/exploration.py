@@ -8,7 +8,7 @@ updates, and :func:`get_occupancy_builder` makes one from ``MapConfig.occupancy`
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,7 +29,9 @@ def get_occupancy_builder(config: OccupancyConfig) -> TimedOccupancy:
     return TimedOccupancy(grid)
 
 
-def exploration_stats(grid: OccupancyGrid, flight_time_s: float, build_time_s: float) -> dict:
+def exploration_stats(
+    grid: OccupancyGrid, flight_time_s: float, build_time_s: float
+) -> dict[str, Any]:
     """Explored volume and exploration efficiency of a grid, both ways.
 
     - ``explored_volume_m3`` = known (free + occupied) cells × cell volume;
@@ -135,7 +137,7 @@ class TimedOccupancy:
         self.seconds += time.perf_counter() - w
         self.cpu_seconds += time.thread_time() - c
 
-    def report(self, flight_time_s: float, processing_time_s: float) -> dict:
+    def report(self, flight_time_s: float, processing_time_s: float) -> dict[str, Any]:
         """Exploration figures (see :func:`exploration_stats`) plus timing.
 
         ``processing_time_s`` is the whole map-building wall time (the paper's denominator);

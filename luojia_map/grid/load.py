@@ -78,7 +78,7 @@ def _load_o3d(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
 
     try:
         with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-            cloud = o3d.t.io.read_point_cloud(str(p))
+            cloud = o3d.t.io.read_point_cloud(p)
     except Exception as exc:
         raise InputError(f"{p}: cannot read point cloud ({exc})") from None
     if "positions" not in cloud.point:

@@ -123,7 +123,7 @@ class OccupancyGrid:
         cls, keys: np.ndarray, logodds: np.ndarray, resolution: float, **kwargs: object
     ) -> OccupancyGrid:
         """A grid holding given cells (OctoMap keys (N, 3)) with given log-odds."""
-        g = cls(resolution, **kwargs)  # type: ignore[arg-type]
+        g = cls(resolution, **kwargs)  # type: ignore[arg-type]  # __init__'s settings, by name
         keys = np.asarray(keys, np.int64).reshape(-1, 3)
         if len(keys):
             if keys.min() < 0 or keys.max() >= 2 * KEY_OFFSET:
@@ -139,7 +139,7 @@ class OccupancyGrid:
         st = dense.states[idx[:, 0], idx[:, 1], idx[:, 2]]
         inv = 1.0 / dense.resolution
         keys = np.floor(dense.center_of(idx) * inv).astype(np.int64) + KEY_OFFSET
-        g = cls(dense.resolution, **kwargs)  # type: ignore[arg-type]
+        g = cls(dense.resolution, **kwargs)  # type: ignore[arg-type]  # as in from_cells
         return cls.from_cells(
             keys, np.where(st == OCCUPIED, g.l_max, g.l_min), dense.resolution, **kwargs
         )

@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -82,7 +83,7 @@ def _build_tree(keys: np.ndarray, values: np.ndarray, prune: bool = True) -> lis
     if len(m) > 1 and (np.diff(m) == 0).any():
         raise ValueError("duplicate cell keys")
     leaf = np.ones(len(m), bool)
-    levels: list[_Level] = [None] * (TREE_DEPTH + 1)  # type: ignore[list-item]
+    levels: list[_Level] = [None] * (TREE_DEPTH + 1)  # type: ignore[list-item]  # all set below
     for depth in range(TREE_DEPTH, 0, -1):
         par = m >> 3
         start = np.flatnonzero(np.r_[True, par[1:] != par[:-1]])
@@ -341,7 +342,7 @@ def read_ot_leaves(
     n, depth, prefix, _ = _parse_preorder(follows, path)
     if n != size:
         raise InputError(f"{path}: header says {size} nodes, data holds {n}")
-    leaf = ~follows[:n].any(axis=1)
+    leaf = cast(np.ndarray, ~follows[:n].any(axis=1))  # numpy's stubs: bool or array
     leaf[0] = n == 1 and leaf[0]
     return prefix[leaf], depth[leaf], rec["v"][:n][leaf].copy(), res
 
@@ -365,7 +366,9 @@ def read_ot_grid(path: str | os.PathLike[str]) -> OccupancyGrid:
     return OccupancyGrid.from_cells(keys, logodds[idx], res)
 
 
-def _expand(prefix: np.ndarray, depth: np.ndarray, limit: int = 50_000_000) -> tuple:
+def _expand(
+    prefix: np.ndarray, depth: np.ndarray, limit: int = 50_000_000
+) -> tuple[np.ndarray, np.ndarray]:
     """Depth-16 keys of leaves (pruned ones cover 8^(16-d) cells) and each key's leaf index."""
     span = 1 << (TREE_DEPTH - depth)
     if float(np.sum(span.astype(float) ** 3)) > limit:

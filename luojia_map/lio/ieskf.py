@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -98,7 +99,7 @@ def measurement_gain(P: np.ndarray, H: np.ndarray, r: float) -> np.ndarray:
 #: A measurement model: (state, research) → (HᵀH (6×6), Hᵀz (6,), residual count, info).
 #: z are the residuals h(x) at the state; H their Jacobian w.r.t. [δθ, δp]. ``research``
 #: False lets the model re-use its data association (neighbours, planes) from the last call.
-MeasurementFn = Callable[[NavState, bool], tuple[np.ndarray, np.ndarray, int, dict]]
+MeasurementFn = Callable[[NavState, bool], tuple[np.ndarray, np.ndarray, int, dict[str, Any]]]
 
 
 @dataclass
@@ -109,7 +110,7 @@ class UpdateResult:
     converged: bool
     num_residuals: int
     hth: np.ndarray  # (6, 6) at the final linearisation point, as the model returned it
-    info: dict
+    info: dict[str, Any]
     # world-frame position directions whose LiDAR information was withheld (k, 3)
     degenerate_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
@@ -171,7 +172,7 @@ def iterated_update(
     Pj = P_prior
     converged = False
     count = 0
-    info: dict = {}
+    info: dict[str, Any] = {}
     it = 0
     research = True
     x_search = x

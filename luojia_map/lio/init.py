@@ -13,6 +13,7 @@ raised and the first ``fallback`` seconds are used.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ class InitResult:
     accel_std: float
     warnings: list[str] = field(default_factory=list)
 
-    def to_report(self) -> dict:
+    def to_report(self) -> dict[str, Any]:
         return {
             "gravity": self.gravity.tolist(),
             "gravity_magnitude_measured": self.measured_gravity,

@@ -16,6 +16,8 @@ iterations in between re-use them (their cost is then a few dot products).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from luojia_map.lio.state import NavState
@@ -83,7 +85,7 @@ class PointToPlane:
 
     def __call__(
         self, x: NavState, research: bool = True
-    ) -> tuple[np.ndarray, np.ndarray, int, dict]:
+    ) -> tuple[np.ndarray, np.ndarray, int, dict[str, Any]]:
         if research or self.searches == 0:
             self.search(x)
         # How many points the plane fits explain (a robust count, Cauchy at the kernel width

@@ -15,7 +15,7 @@ everything unvisited.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal, overload
 
 import numpy as np
 
@@ -35,12 +35,23 @@ def voxel_keys(points: np.ndarray, voxel: float) -> np.ndarray:
     return (ijk[:, 0] << (2 * _BITS)) | (ijk[:, 1] << _BITS) | ijk[:, 2]
 
 
+@overload
+def voxel_downsample(
+    points: np.ndarray, voxel: float, values: np.ndarray, return_counts: Literal[True]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+@overload
 def voxel_downsample(
     points: np.ndarray,
     voxel: float,
     values: np.ndarray | None = None,
     return_counts: bool = False,
-) -> tuple[np.ndarray, ...]:
+) -> tuple[np.ndarray | None, ...]: ...
+def voxel_downsample(
+    points: np.ndarray,
+    voxel: float,
+    values: np.ndarray | None = None,
+    return_counts: bool = False,
+) -> tuple[np.ndarray | None, ...]:
     """Centroid of the points (and mean of ``values``) in each occupied voxel.
 
     The centroid (not a random point) averages the range noise away, as PCL's VoxelGrid does

@@ -9,6 +9,7 @@ occupancy grid does know free space, so its unknown cells stay blocked.
 from __future__ import annotations
 
 from functools import cached_property
+from typing import cast
 
 import numpy as np
 from scipy import ndimage
@@ -150,7 +151,7 @@ class PlanningMap:
         if self._obstacle_tree is None:
             return np.full(len(pts), np.inf)
         d, _ = self._obstacle_tree.query(pts)
-        return d
+        return cast(np.ndarray, d)  # scipy's stubs: a float for one point; (N, 3) in, (N,) out
 
     def free_cells(self) -> np.ndarray:
         """Indices (M, 3) of the inflated-free cells."""

@@ -14,12 +14,12 @@ from luojia_map.sim.simulator import (
     SimOptions,
     Simulation,
     check_request,
-    format_tum,
     sidecar_paths,
     simulate,
     simulate_to_file,
 )
 from luojia_map.sim.trajectory import PROFILES, Flight
+from luojia_map.types import format_tum
 
 __all__ = [
     "GRAVITY",

@@ -67,7 +67,7 @@ class Scene:
 
     def is_inside(self, points: np.ndarray) -> np.ndarray:
         """True where a point is inside solid material (not free space)."""
-        q = o3d.core.Tensor(np.ascontiguousarray(np.asarray(points, dtype=np.float32)))
+        q = o3d.core.Tensor(np.ascontiguousarray(np.asarray(points, dtype=np.float32)))  # type: ignore[call-overload]  # open3d's stubs omit dtype's and device's defaults
         solid = np.zeros(len(points), dtype=bool)
         for rc, shell in zip(self._parts, self._shell_flags, strict=True):
             # nsamples=3: majority vote of three parity rays, robust to rays grazing an edge.
@@ -77,7 +77,7 @@ class Scene:
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Unsigned distance from each point to the nearest scene surface (metres)."""
-        q = o3d.core.Tensor(np.ascontiguousarray(np.asarray(points, dtype=np.float32)))
+        q = o3d.core.Tensor(np.ascontiguousarray(np.asarray(points, dtype=np.float32)))  # type: ignore[call-overload]  # open3d's stubs omit dtype's and device's defaults
         return self.raycaster.compute_distance(q).numpy().astype(np.float64)
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
@@ -114,7 +114,9 @@ class Scene:
 # Mesh primitives
 
 
-def _box(lo: tuple[float, float, float], hi: tuple[float, float, float], cell: float = 1.0):
+def _box(
+    lo: tuple[float, float, float], hi: tuple[float, float, float], cell: float = 1.0
+) -> o3d.geometry.TriangleMesh:
     """A closed axis-aligned box whose faces are tiled with triangles no larger than ``cell``.
 
     Small triangles keep open3d's float32 point-to-triangle distance accurate to about a
@@ -150,7 +152,9 @@ def _box(lo: tuple[float, float, float], hi: tuple[float, float, float], cell: f
     return m
 
 
-def _cylinder(cx: float, cy: float, radius: float, z0: float, z1: float):
+def _cylinder(
+    cx: float, cy: float, radius: float, z0: float, z1: float
+) -> o3d.geometry.TriangleMesh:
     m = o3d.geometry.TriangleMesh.create_cylinder(radius=radius, height=z1 - z0, resolution=32)
     m.translate((cx, cy, 0.5 * (z0 + z1)))
     return m

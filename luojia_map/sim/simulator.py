@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import open3d as o3d
@@ -37,7 +38,7 @@ GRAVITY = np.array([0.0, 0.0, -STANDARD_GRAVITY])
 #: noise" in the livox_ros_driver2 point format (what ScanFilter(drop_noise_tags) removes).
 NOISE_TAG = 0x01
 
-Progress = Callable[[int, int, dict], None]
+Progress = Callable[[int, int, dict[str, Any]], None]
 
 
 _IMU_CHUNK = 8192  # IMU samples whose flight state is evaluated at once
@@ -75,7 +76,7 @@ class SimOptions:
         base = SimOptions(
             imu_noise=False, imu_bias=False, range_noise=0.0, dropout=0.0, grazing_dropout=0.0
         )
-        return replace(base, **overrides)  # type: ignore[arg-type]
+        return replace(base, **overrides)  # type: ignore[arg-type]  # replace() checks the names
 
 
 @dataclass
@@ -217,7 +218,7 @@ class Simulation:
         d_W = np.einsum("nij,nj->ni", R, d_L @ self.R_LI.T)
 
         rays = np.ascontiguousarray(np.hstack([origin, d_W]), dtype=np.float32)
-        hit = self.scene.raycaster.cast_rays(o3d.core.Tensor(rays))
+        hit = self.scene.raycaster.cast_rays(o3d.core.Tensor(rays))  # type: ignore[call-overload]  # open3d's stubs omit dtype's and device's defaults
         t_hit = hit["t_hit"].numpy().astype(np.float64)
         prim = hit["primitive_ids"].numpy().astype(np.int64)
         normal = hit["primitive_normals"].numpy().astype(np.float64)
@@ -294,7 +295,7 @@ class Simulation:
             Rm, pm = self.flight.pose(np.array([0.5 * (msg.t0 + msg.t_end)]) - self.epoch)
             yield pm[0] + Rm[0] @ MID360_T_LI, pts
 
-    def info(self) -> dict:
+    def info(self) -> dict[str, Any]:
         """What was simulated, with the true biases (for checking an estimator's init)."""
         return {
             "scene": self.scene.name,
@@ -402,6 +403,6 @@ def simulate_to_file(
     tum = format_tum(sim.ground_truth(), stamps_ns=sim.gt_ns(), epoch=int(sim.epoch))
     write_text_atomic(paths["ground_truth"], tum)
     with atomic_path(paths["scene"]) as tmp:
-        if not o3d.io.write_triangle_mesh(str(tmp), sim.scene.mesh, write_ascii=False):
+        if not o3d.io.write_triangle_mesh(tmp, sim.scene.mesh, write_ascii=False):
             raise OSError(f"open3d could not write {paths['scene']}")
     return paths

@@ -62,7 +62,7 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
 
 
 def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> Path:
-    """Write ``obj`` as indented JSON atomically (NaN becomes null, numpy scalars become numbers)."""
+    """Write ``obj`` as indented JSON atomically (NaN becomes null, numpy scalars numbers)."""
     return write_text_atomic(path, json.dumps(_jsonable(obj), indent=2) + "\n")
 
 

@@ -395,9 +395,10 @@ class BackgroundBuilder:
 
     The compiled ray caster releases the GIL (numpy does inside its array loops), so on two
     cores the occupancy update of scan k runs while scan k+1 is registered. A bounded queue
-    keeps at most ``depth`` scans waiting (``occupancy.queue_depth``: memory stays flat); an error in the worker is
-    raised again at :meth:`close`. ``waited_s`` is the time the estimator's thread spent
-    blocked on the grid (a full queue, the final drain): what the grid added to the run.
+    keeps at most ``depth`` scans waiting (``occupancy.queue_depth``: memory stays flat); an
+    error in the worker is raised again at :meth:`close`. ``waited_s`` is the time the
+    estimator's thread spent blocked on the grid (a full queue, the final drain): what the grid
+    added to the run.
     """
 
     def __init__(self, builder: GridBuilder, depth: int) -> None:

@@ -275,7 +275,8 @@ def test_cli_export_and_grid(tmp_path: Path, map_dir: Path, capsys) -> None:
     assert read_bt(tmp_path / "g.bt").resolution == pytest.approx(0.2)
     csv = tmp_path / "gcp.csv"
     csv.write_text(
-        "map_x,map_y,map_z,survey_x,survey_y,survey_z\n0,0,0,10,20,1\n1,0,0,11,20,1\n0,1,0,10,21,1\n0,0,1,10,20,2.01\n"
+        "map_x,map_y,map_z,survey_x,survey_y,survey_z\n"
+        "0,0,0,10,20,1\n1,0,0,11,20,1\n0,1,0,10,21,1\n0,0,1,10,20,2.01\n"
     )
     assert (
         run(["export", str(map_dir), "--to", str(tmp_path / "t.ply"), "--transform", str(csv)]) == 0

@@ -12,7 +12,15 @@ from luojia_cli.common import console, err_console
 from luojia_map.errors import InputError
 
 
-@app.command("grid")
+# The help is given here, not as the docstring: rich shows a docstring's line breaks as they
+# are, and this text must stay on the lines it has (wrapped by the terminal).
+@app.command(
+    "grid",
+    help="Build a 3-D occupancy grid and write it as an OctoMap file.\n\n"
+    "A map folder gives its ray-cast occupancy.bt (resampled if --resolution differs: the scans "
+    "are not kept, so free space cannot be cast again), else its map.ply. A bare cloud has no "
+    "rays, so only its occupied cells are known.",
+)
 def grid_command(
     map_path: Annotated[
         Path,
@@ -27,10 +35,7 @@ def grid_command(
     resolution: Annotated[float, typer.Option("--resolution", help="Cell size in metres.")] = 0.1,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
 ) -> None:
-    """Build a 3-D occupancy grid and write it as an OctoMap file.
-
-    A map folder gives its ray-cast occupancy.bt (resampled if --resolution differs: the scans are not kept, so free space cannot be cast again), else its map.ply. A bare cloud has no rays, so only its occupied cells are known.
-    """
+    """Build a 3-D occupancy grid and write it as an OctoMap file (the help is above)."""
     from luojia_map.export import BARE_CLOUD_WARNING, export_map
     from luojia_map.grid.exploration import exploration_stats
     from luojia_map.grid.load import resolve_map_source

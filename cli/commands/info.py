@@ -22,7 +22,11 @@ _COLUMNS: tuple[tuple[str, JustifyMethod], ...] = (
 )
 
 
-@app.command("info")
+@app.command(
+    "info",
+    help="Show container, duration, topics with counts and rates, detected LiDAR/IMU topics and "
+    "units.",  # not the docstring: one line of help, longer than a line of code
+)
 def info(
     input: Annotated[
         Path,
@@ -43,7 +47,7 @@ def info(
         str, typer.Option("--imu-units", help="IMU acceleration units: auto, g or mps2.")
     ] = "auto",
 ) -> None:
-    """Show container, duration, topics with counts and rates, detected LiDAR/IMU topics and units."""
+    """What a recording holds and which topics and units luojia map would use."""
     with open_recording(
         input, lidar_topic=lidar_topic, imu_topic=imu_topic, imu_units=imu_units
     ) as rec:

@@ -16,7 +16,8 @@ def map_command(
     input: Annotated[
         Path,
         typer.Argument(
-            help="Recording: ROS1 .bag, ROS2 bag folder (.db3/.mcap), .mcap, or a folder of .pcd/.ply scans."
+            help="Recording: ROS1 .bag, ROS2 bag folder (.db3/.mcap), .mcap, or a folder of "
+            ".pcd/.ply scans."
         ),
     ],
     out: Annotated[

@@ -15,7 +15,17 @@ if TYPE_CHECKING:
     from luojia_map.plan import QueryRow
 
 
-@app.command("plan")
+# The help is given here, not as the docstring: rich shows a docstring's line breaks as they
+# are, and this text must stay on the lines it has (wrapped by the terminal).
+@app.command(
+    "plan",
+    help="Plan a collision-free, dynamically feasible trajectory (A* + B-spline, ESDF-free).\n\n"
+    "Writes plan.csv (50 Hz setpoints), plan.json and plan.png; with --pairs, pairs.csv and "
+    "pairs.json. Exit code 3 when the query has no answer (start/goal outside the map, in an "
+    "obstacle, or unreachable).\n\n"
+    "On a bare point cloud, unknown space inside the map's box counts as free (a cloud carries "
+    "no free-space information); on an OctoMap with free cells, unknown stays blocked.",
+)
 def plan_command(
     map_path: Annotated[
         Path, typer.Option("--map", help="PLY/PCD cloud, OctoMap .bt, or a `luojia map` folder.")
@@ -39,12 +49,7 @@ def plan_command(
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Random seed for --pairs.")] = 0,
 ) -> None:
-    """Plan a collision-free, dynamically feasible trajectory (A* + B-spline, ESDF-free).
-
-    Writes plan.csv (50 Hz setpoints), plan.json and plan.png; with --pairs, pairs.csv and pairs.json. Exit code 3 when the query has no answer (start/goal outside the map, in an obstacle, or unreachable).
-
-    On a bare point cloud, unknown space inside the map's box counts as free (a cloud carries no free-space information); on an OctoMap with free cells, unknown stays blocked.
-    """
+    """Plan a trajectory between two points of a map (the help is above)."""
     import numpy as np
 
     from luojia_map.errors import InputError, Interrupted, PlanningError

@@ -160,10 +160,11 @@ def iterated_update(
     when every pose component of δ (rad, m) is below ``eps`` right after a fresh data association
     (FAST-LIO2: neighbours are searched again only once an iteration has converged, and the
     loop ends when it converges with them). If the pose moved less than ``research_tol``
-    (rad / m, every component) since the last search, that search is trusted as final. Works for any state size n ≥ 6 whose first
-    six error components are [δθ, δp] (the LiDAR-only mode uses n = 6). With
-    ``degenerate_eig`` > 0, every linearisation withholds the LiDAR information along the
-    degenerate position directions (:func:`remove_degenerate`), so the prior carries them.
+    (rad / m, every component) since the last search, that search is trusted as final. Works
+    for any state size n ≥ 6 whose first six error components are [δθ, δp] (the LiDAR-only
+    mode uses n = 6). With ``degenerate_eig`` > 0, every linearisation withholds the LiDAR
+    information along the degenerate position directions (:func:`remove_degenerate`), so the
+    prior carries them.
     """
     n = P_prior.shape[0]
     x = x_prior.copy()

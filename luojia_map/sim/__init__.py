@@ -2,9 +2,10 @@
 
 ``simulate(scene, profile, duration, seed)`` returns a :class:`Simulation` whose
 ``messages()`` yield :class:`~luojia_map.types.LidarScan` (points in the LiDAR frame, per-point
-offsets; only real returns — files get the driver's zero points for lost ones) and :class:`~luojia_map.types.ImuSample` (m/s²) in time
-order; ``ground_truth(stamps)`` gives the IMU body pose in the world frame (z up, first pose
-identity); ``scene`` is the mesh in that same world frame.
+offsets; only real returns — files get the driver's zero points for lost ones) and
+:class:`~luojia_map.types.ImuSample` (m/s²) in time order; ``ground_truth(stamps)`` gives the
+IMU body pose in the world frame (z up, first pose identity); ``scene`` is the mesh in that
+same world frame.
 """
 
 from luojia_map.sim.mid360 import Mid360Pattern

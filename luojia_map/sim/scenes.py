@@ -67,7 +67,8 @@ class Scene:
 
     def is_inside(self, points: np.ndarray) -> np.ndarray:
         """True where a point is inside solid material (not free space)."""
-        q = o3d.core.Tensor(np.ascontiguousarray(np.asarray(points, dtype=np.float32)))  # type: ignore[call-overload]  # open3d's stubs omit dtype's and device's defaults
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float32))
+        q = o3d.core.Tensor(pts)  # type: ignore[call-overload]  # stubs lack dtype/device defaults
         solid = np.zeros(len(points), dtype=bool)
         for rc, shell in zip(self._parts, self._shell_flags, strict=True):
             # nsamples=3: majority vote of three parity rays, robust to rays grazing an edge.
@@ -77,7 +78,8 @@ class Scene:
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Unsigned distance from each point to the nearest scene surface (metres)."""
-        q = o3d.core.Tensor(np.ascontiguousarray(np.asarray(points, dtype=np.float32)))  # type: ignore[call-overload]  # open3d's stubs omit dtype's and device's defaults
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float32))
+        q = o3d.core.Tensor(pts)  # type: ignore[call-overload]  # stubs lack dtype/device defaults
         return self.raycaster.compute_distance(q).numpy().astype(np.float64)
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:

@@ -218,7 +218,8 @@ class Simulation:
         d_W = np.einsum("nij,nj->ni", R, d_L @ self.R_LI.T)
 
         rays = np.ascontiguousarray(np.hstack([origin, d_W]), dtype=np.float32)
-        hit = self.scene.raycaster.cast_rays(o3d.core.Tensor(rays))  # type: ignore[call-overload]  # open3d's stubs omit dtype's and device's defaults
+        # open3d's stubs give Tensor(array) no defaults for its dtype and device arguments
+        hit = self.scene.raycaster.cast_rays(o3d.core.Tensor(rays))  # type: ignore[call-overload]
         t_hit = hit["t_hit"].numpy().astype(np.float64)
         prim = hit["primitive_ids"].numpy().astype(np.int64)
         normal = hit["primitive_normals"].numpy().astype(np.float64)

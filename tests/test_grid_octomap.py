@@ -31,7 +31,7 @@ def _mixed_grid() -> DenseGrid:
     return DenseGrid(origin=np.array([-1.6, -0.8, -0.8]), resolution=RES, states=states)
 
 
-def _cells(grid: DenseGrid) -> tuple[np.ndarray, np.ndarray]:
+def _known_cells(grid: DenseGrid) -> tuple[np.ndarray, np.ndarray]:
     idx = np.argwhere(grid.states != UNKNOWN)
     return grid.center_of(idx), grid.states[idx[:, 0], idx[:, 1], idx[:, 2]]
 
@@ -54,14 +54,14 @@ def _octomap_leaves(tree) -> dict[tuple[int, int, int], bool]:
 
 
 def _our_cells(grid: DenseGrid) -> dict[tuple[int, int, int], bool]:
-    centres, st = _cells(grid)
+    centres, st = _known_cells(grid)
     keys = np.floor(centres / grid.resolution).astype(int)
     return {tuple(k): bool(s == OCCUPIED) for k, s in zip(keys.tolist(), st, strict=True)}
 
 
 def _reference_tree(grid: DenseGrid):
     """liboctomap's own tree of the same cells (its updateNode prunes as it goes)."""
-    centres, st = _cells(grid)
+    centres, st = _known_cells(grid)
     tree = pyoctomap.OcTree(grid.resolution)
     tree.updateNodes(centres[st == OCCUPIED], True)
     tree.updateNodes(centres[st == FREE], False)

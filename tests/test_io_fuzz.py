@@ -26,7 +26,7 @@ from luojia_map.io import open_recording, write_recording
 from luojia_map.io.codec import encode_custom_ros1
 from luojia_map.types import LidarScan
 
-from support.io_streams import random_mid360_messages, write_pcd
+from support.io_streams import random_mid360_messages, write_scan_pcd
 from support.paths import REAL_DATA as REAL
 
 
@@ -90,7 +90,7 @@ def seed_bytes(messages: list, kind: str, folder: Path) -> bytes:
     """
     if kind == "pcd":
         p = folder / "seed.pcd"
-        write_pcd(p, next(m for m in messages if isinstance(m, LidarScan)))
+        write_scan_pcd(p, next(m for m in messages if isinstance(m, LidarScan)))
     else:
         p = write_recording(folder / f"seed.{kind}", iter(messages))
         if p.is_dir():

@@ -534,11 +534,11 @@ def test_info_cli_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 
 def test_pcd_folder_without_stamped_names(tmp_path: Path) -> None:
     """Names that are not stamps: absolute point times place the scans (no spacing warning)."""
-    from support.io_streams import write_pcd
+    from support.io_streams import write_scan_pcd
 
     scans_in = [m for m in random_mid360_messages(0.3, 100, seed=4) if isinstance(m, LidarScan)]
     for k, s in enumerate(scans_in):
-        write_pcd(tmp_path / f"scan_{k:03d}.pcd", s)
+        write_scan_pcd(tmp_path / f"scan_{k:03d}.pcd", s)
     with open_recording(tmp_path) as rec:
         scans, _ = _split(list(rec.messages()))
     assert rec.warnings == []

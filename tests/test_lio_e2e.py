@@ -14,7 +14,7 @@ from luojia_map.types import ImuSample, LidarScan
 from support.box_world import synthetic_messages
 
 
-def ate(est: np.ndarray, gt: np.ndarray) -> float:
+def ate_rmse(est: np.ndarray, gt: np.ndarray) -> float:
     """Translation RMSE after SE(3) Umeyama alignment (as evo's APE with -a)."""
     R, t, _ = umeyama(est, gt)
     return float(np.sqrt(np.mean(np.sum((est @ R.T + t - gt) ** 2, axis=1))))
@@ -33,7 +33,7 @@ def test_lab_short_flight_accuracy(profile: str) -> None:
     assert res.odometry.scans == sim.num_scans
     # the stamps are the scan end times of the simulator exactly
     assert np.allclose(res.trajectory.stamps, sim.epoch + sim.scan_end_ns() * 1e-9, atol=1e-6)
-    err = ate(res.trajectory.positions, gt.positions)
+    err = ate_rmse(res.trajectory.positions, gt.positions)
     assert err < 0.006, f"ATE {err * 100:.2f} cm"  # measured 0.26 / 0.41 cm
     assert np.allclose(res.trajectory.positions[0], 0.0)
     init = res.odometry.init.result
@@ -45,7 +45,7 @@ def test_lab_short_flight_accuracy(profile: str) -> None:
 def test_lab_lidar_only_mode() -> None:
     _sim, res, gt = _run("lab", "gentle", 10.0, no_imu=True)
     assert res.lidar_only and res.odometry.init.lidar_only and res.odometry.final_state is None
-    err = ate(res.trajectory.positions, gt.positions)
+    err = ate_rmse(res.trajectory.positions, gt.positions)
     assert err < 0.01, f"ATE {err * 100:.2f} cm"  # measured 0.28 cm
 
 
@@ -59,7 +59,7 @@ def test_start_in_flight_falls_back_with_warning() -> None:
     assert init is not None and not init.at_rest
     assert any("does not start at rest" in w for w in res.warnings)
     gt = sim.ground_truth(res.trajectory.stamps)
-    err = ate(res.trajectory.positions, gt.positions)
+    err = ate_rmse(res.trajectory.positions, gt.positions)
     assert err < 0.03, f"ATE {err * 100:.2f} cm"  # measured about 1.3 cm
 
 
@@ -84,7 +84,7 @@ def test_long_flight_accuracy(scene: str, profile: str) -> None:
     from luojia_map.geometry import quat_to_matrix
 
     _sim, res, gt = _run(scene, profile, 30.0)
-    err = ate(res.trajectory.positions, gt.positions)
+    err = ate_rmse(res.trajectory.positions, gt.positions)
     assert err < 0.012, f"ATE {err * 100:.2f} cm"  # measured 0.31-0.59 cm
     traj = res.trajectory
     d = drift_pct(traj.stamps, quat_to_matrix(traj.quaternions), traj.positions, gt)
@@ -120,7 +120,7 @@ def test_messy_input_survives_with_warnings() -> None:
     st = res.trajectory.stamps
     assert np.all(np.diff(st) > 0)
     _R, p = AnalyticMotion().pose(st - 100.0)
-    err = ate(res.trajectory.positions, p - p[0])
+    err = ate_rmse(res.trajectory.positions, p - p[0])
     assert err < 0.02, f"ATE {err * 100:.2f} cm through the gaps"
     assert res.odometry.counts["empty_scans"] == 2  # the empty one and the all-blind one
 
@@ -137,7 +137,7 @@ def test_lidar_without_imu_and_imu_without_lidar() -> None:
     assert res.lidar_only and res.report.to_dict()["lidar_only"]
     assert any("no IMU data" in w for w in res.warnings)
     _, p = AnalyticMotion().pose(res.trajectory.stamps - 100.0)
-    assert ate(res.trajectory.positions, p - p[0]) < 0.02
+    assert ate_rmse(res.trajectory.positions, p - p[0]) < 0.02
     only_imu = (
         m
         for m in synthetic_messages(duration=3.0, points_per_scan=100, seed=5)
@@ -162,7 +162,7 @@ def test_featureless_corridor_is_flagged_degenerate_and_imu_carries() -> None:
     assert deg.min_eig_pos_per_point.median < 0.01  # along-axis information ~ 0
     assert any("degenerate" in w for w in res.warnings)
     _, p = motion.pose(res.trajectory.stamps - 100.0)
-    err = ate(res.trajectory.positions, p - p[0])
+    err = ate_rmse(res.trajectory.positions, p - p[0])
     # The along-axis motion (about 4 m) comes from the IMU alone: measured 6.9 cm ATE over
     # the 7 s with the guard removing that direction from every LiDAR update, 11.5 cm without
     # it (the weak, edge-biased LiDAR information along the axis drags the pose).

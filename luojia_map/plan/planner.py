@@ -53,7 +53,8 @@ def _as_point(value: Point, name: str) -> np.ndarray:
     return p
 
 
-def _fmt(p: np.ndarray) -> str:
+def _xyz(p: np.ndarray) -> str:
+    """A point as "(x, y, z)" in cm steps, for the error messages."""
     return "(" + ", ".join(f"{v:.2f}" for v in p) + ")"
 
 
@@ -61,14 +62,14 @@ def _check_endpoint(pmap: PlanningMap, p: np.ndarray, name: str) -> np.ndarray:
     """Cell index of a start/goal that is usable, else PlanningError saying why."""
     if not pmap.inside(p[None])[0]:
         raise PlanningError(
-            f"{name} {_fmt(p)} is outside the map (box {_fmt(pmap.lo)} .. {_fmt(pmap.hi)})"
+            f"{name} {_xyz(p)} is outside the map (box {_xyz(pmap.lo)} .. {_xyz(pmap.hi)})"
         )
     if pmap.is_occupied_raw(p[None])[0]:
         what = "an obstacle" if pmap.unknown_policy == "free" else "an obstacle or unknown space"
-        raise PlanningError(f"{name} {_fmt(p)} is inside {what}")
+        raise PlanningError(f"{name} {_xyz(p)} is inside {what}")
     if pmap.is_blocked(p[None])[0]:
         raise PlanningError(
-            f"{name} {_fmt(p)} is within the inflation radius ({pmap.inflate:.2f} m) of an "
+            f"{name} {_xyz(p)} is within the inflation radius ({pmap.inflate:.2f} m) of an "
             "obstacle or of the map's edge"
         )
     index: np.ndarray = pmap.index_of(p[None])[0]
@@ -106,13 +107,13 @@ def _route(pmap: PlanningMap, p0: np.ndarray, p1: np.ndarray, cfg: PlanConfig) -
     labels = pmap.components
     if labels[tuple(i0)] != labels[tuple(i1)]:
         raise PlanningError(
-            f"goal {_fmt(p1)} is unreachable from start {_fmt(p0)}: no free passage at "
+            f"goal {_xyz(p1)} is unreachable from start {_xyz(p0)}: no free passage at "
             f"inflation {pmap.inflate:.2f} m"
         )
     cells, expansions = pmap.lattice.search(i0, i1, cfg.max_expansions)
     if cells is None:
         raise PlanningError(
-            f"A* found no path from {_fmt(p0)} to {_fmt(p1)} within {cfg.max_expansions} expansions"
+            f"A* found no path from {_xyz(p0)} to {_xyz(p1)} within {cfg.max_expansions} expansions"
         )
     path = pmap.center_of(cells)
     path[0], path[-1] = p0, p1

@@ -58,7 +58,7 @@ def random_mid360_messages(
         )
 
 
-def write_pcd(path: Path, scan: LidarScan) -> None:
+def write_scan_pcd(path: Path, scan: LidarScan) -> None:
     """A binary PCD with x y z intensity and absolute ``time_stamp`` seconds (Velodyne-style)."""
     n = scan.num_points
     arr = np.zeros(

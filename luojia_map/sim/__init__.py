@@ -1,4 +1,4 @@
-"""Simulated Livox MID-360 flights with exact ground truth (issue 2, item 4).
+"""Simulated Livox MID-360 flights with exact ground truth.
 
 ``simulate(scene, profile, duration, seed)`` returns a :class:`Simulation` whose
 ``messages()`` yield :class:`~luojia_map.types.LidarScan` (points in the LiDAR frame, per-point

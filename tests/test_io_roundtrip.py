@@ -144,16 +144,22 @@ def test_custom_msg_matches_rosbags_serializers(
         assert got.t0 == (sec * 10**9 + nsec) * 1e-9
 
 
-def _imu_msg(store, t: float, acc, ros1: bool):
+def _header(store, t: float, frame_id: str, seq: int, ros1: bool):
+    """A std_msgs Header stamped ``t`` (ROS1's carries ``seq``)."""
     T = store.types
     sec, nsec = divmod(round(t * 1e9), 10**9)
-    hdr = {"stamp": T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), "frame_id": "imu"}
+    hdr = {"stamp": T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), "frame_id": frame_id}
     if ros1:
-        hdr = {"seq": 1, **hdr}
+        hdr = {"seq": seq, **hdr}
+    return T["std_msgs/msg/Header"](**hdr)
+
+
+def _imu_msg(store, t: float, acc, ros1: bool):
+    T = store.types
     V = T["geometry_msgs/msg/Vector3"]
     z = np.zeros(9)
     return T["sensor_msgs/msg/Imu"](
-        header=T["std_msgs/msg/Header"](**hdr),
+        header=_header(store, t, "imu", 1, ros1),
         orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
         orientation_covariance=z,
         angular_velocity=V(x=0.1, y=-0.2, z=0.3),
@@ -165,13 +171,9 @@ def _imu_msg(store, t: float, acc, ros1: bool):
 
 def _cloud_msg(store, t: float, arr: np.ndarray, fields: list[tuple[str, int]], ros1: bool):
     T = store.types
-    sec, nsec = divmod(round(t * 1e9), 10**9)
-    hdr = {"stamp": T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), "frame_id": "os"}
-    if ros1:
-        hdr = {"seq": 0, **hdr}
     PF = T["sensor_msgs/msg/PointField"]
     return T["sensor_msgs/msg/PointCloud2"](
-        header=T["std_msgs/msg/Header"](**hdr),
+        header=_header(store, t, "os", 0, ros1),
         height=1,
         width=len(arr),
         fields=[PF(name=n, offset=arr.dtype.fields[n][1], datatype=d, count=1) for n, d in fields],

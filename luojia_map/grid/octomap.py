@@ -302,16 +302,24 @@ def _parse_preorder(
     return n, depth, prefix, slot
 
 
+def _tree_records(
+    path: str | os.PathLike[str], header: str, record_bytes: int
+) -> tuple[int, float, np.ndarray]:
+    """The header's node count and resolution, and the body's whole records as bytes."""
+    data = _read(path)
+    size, res, off = _parse_header(data, header, path)
+    body = np.frombuffer(data, np.uint8, offset=off)
+    if len(body) < record_bytes:
+        raise InputError(f"{path}: no tree data")
+    return size, res, body[: len(body) // record_bytes * record_bytes]
+
+
 def read_bt_leaves(
     path: str | os.PathLike[str],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Leaves of a ``.bt``: key prefixes (n, 3), depths (n,), occupied flags (n,), resolution."""
-    data = _read(path)
-    size, res, off = _parse_header(data, BT_HEADER, path)
-    body = np.frombuffer(data, np.uint8, offset=off)
-    if len(body) < 2:
-        raise InputError(f"{path}: no tree data")
-    rec = body[: len(body) // 2 * 2].reshape(-1, 2).astype(np.int64)
+    size, res, body = _tree_records(path, BT_HEADER, 2)
+    rec = body.reshape(-1, 2).astype(np.int64)
     slots = np.arange(8)
     codes = (rec[:, slots >> 2] >> (2 * (slots & 3))) & 3  # (n, 8)
     n, depth, prefix, _ = _parse_preorder(codes == CODE_INNER, path)
@@ -332,12 +340,8 @@ def read_ot_leaves(
     path: str | os.PathLike[str],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Leaves of an ``.ot``: key prefixes (n, 3), depths (n,), log-odds (n,) float32, res."""
-    data = _read(path)
-    size, res, off = _parse_header(data, OT_HEADER, path)
-    body = np.frombuffer(data, np.uint8, offset=off)
-    if len(body) < 5:
-        raise InputError(f"{path}: no tree data")
-    rec = np.frombuffer(body[: len(body) // 5 * 5].tobytes(), dtype=[("v", "<f4"), ("m", "u1")])
+    size, res, body = _tree_records(path, OT_HEADER, 5)
+    rec = np.frombuffer(body.tobytes(), dtype=[("v", "<f4"), ("m", "u1")])
     follows = ((rec["m"][:, None].astype(np.int64) >> np.arange(8)) & 1).astype(bool)
     n, depth, prefix, _ = _parse_preorder(follows, path)
     if n != size:

@@ -41,9 +41,12 @@ lint: setup
 	$(BIN)/ruff check luojia_map cli tests benchmarks
 	$(BIN)/ruff format --check luojia_map cli tests benchmarks
 	$(BIN)/clang-format --dry-run --Werror luojia_map/csrc/*.cpp luojia_map/csrc/*.hpp
+	@# mypy finds the CLI (./cli) by its installed name through this link (see pyproject)
+	@mkdir -p build/mypy && ln -sfn ../../cli build/mypy/luojia_cli
+	$(BIN)/mypy
 
 bench: setup
 	$(BIN)/python benchmarks/run_all.py
 
 clean:
-	rm -rf $(VENV) demo-out .pytest_cache .ruff_cache
+	rm -rf $(VENV) demo-out .pytest_cache .ruff_cache .mypy_cache build/mypy

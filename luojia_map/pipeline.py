@@ -52,7 +52,7 @@ OUTPUT_NAMES = (
     "report.html",
 )
 
-Progress = Callable[[int, int, dict], None]
+Progress = Callable[[int, int, dict[str, Any]], None]
 
 #: The ``imu_topic`` of a :class:`MessageStream`: its IMU samples, if any, are in the stream.
 STREAM_TOPIC = "(in the stream)"
@@ -420,9 +420,10 @@ class BackgroundBuilder:
 
     The compiled ray caster releases the GIL (numpy does inside its array loops), so on two
     cores the occupancy update of scan k runs while scan k+1 is registered. A bounded queue
-    keeps at most ``depth`` scans waiting (``occupancy.queue_depth``: memory stays flat); an error in the worker is
-    raised again at :meth:`close`. ``waited_s`` is the time the estimator's thread spent
-    blocked on the grid (a full queue, the final drain): what the grid added to the run.
+    keeps at most ``depth`` scans waiting (``occupancy.queue_depth``: memory stays flat); an
+    error in the worker is raised again at :meth:`close`. ``waited_s`` is the time the
+    estimator's thread spent blocked on the grid (a full queue, the final drain): what the grid
+    added to the run.
     """
 
     def __init__(self, builder: GridBuilder, depth: int) -> None:
@@ -430,7 +431,7 @@ class BackgroundBuilder:
         import threading
 
         self.builder = builder
-        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._queue: queue.Queue[tuple[np.ndarray, np.ndarray] | None] = queue.Queue(maxsize=depth)
         self._error: BaseException | None = None
         self.waited_s = 0.0
         self._thread = threading.Thread(target=self._work, name="occupancy", daemon=True)

@@ -20,6 +20,8 @@ from luojia_map.grid.load import load_cloud, load_grid
 from luojia_map.grid.occupancy import OccupancyGrid
 from luojia_map.grid.octomap import read_bt, write_bt
 
+from support.paths import REAL_DATA as REAL
+
 
 @pytest.fixture(scope="module")
 def cloud() -> tuple[np.ndarray, np.ndarray]:
@@ -273,7 +275,8 @@ def test_cli_export_and_grid(tmp_path: Path, map_dir: Path, capsys) -> None:
     assert read_bt(tmp_path / "g.bt").resolution == pytest.approx(0.2)
     csv = tmp_path / "gcp.csv"
     csv.write_text(
-        "map_x,map_y,map_z,survey_x,survey_y,survey_z\n0,0,0,10,20,1\n1,0,0,11,20,1\n0,1,0,10,21,1\n0,0,1,10,20,2.01\n"
+        "map_x,map_y,map_z,survey_x,survey_y,survey_z\n"
+        "0,0,0,10,20,1\n1,0,0,11,20,1\n0,1,0,10,21,1\n0,0,1,10,20,2.01\n"
     )
     assert (
         run(["export", str(map_dir), "--to", str(tmp_path / "t.ply"), "--transform", str(csv)]) == 0
@@ -314,9 +317,6 @@ def test_cli_unreadable_and_empty_inputs(tmp_path: Path, capsys) -> None:
     assert run(["grid", str(junk), "--out", str(tmp_path / "o.pgm")]) == 2
     assert "use .bt or .ot" in capsys.readouterr().err
     assert not (tmp_path / "o.pcd").exists()
-
-
-REAL = Path(__file__).parents[1].parent / "shared/data/real"
 
 
 def test_real_vlp16_scan_to_grid_and_las(tmp_path: Path) -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -16,7 +16,8 @@ def map_command(
     input: Annotated[
         Path,
         typer.Argument(
-            help="Recording: ROS1 .bag, ROS2 bag folder (.db3/.mcap), .mcap, or a folder of .pcd/.ply scans."
+            help="Recording: ROS1 .bag, ROS2 bag folder (.db3/.mcap), .mcap, or a folder of "
+            ".pcd/.ply scans."
         ),
     ],
     out: Annotated[
@@ -44,7 +45,7 @@ def map_command(
     with make_progress("scans") as bar:
         task = bar.add_task("mapping", total=None, rate="")
 
-        def progress(done: int, total: int, info: dict) -> None:
+        def progress(done: int, total: int, info: dict[str, Any]) -> None:
             bar.update(
                 task,
                 completed=done,

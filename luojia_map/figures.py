@@ -39,7 +39,10 @@ _SIDE_FILL = 0.45
 _MAX_EXAGGERATION = 20.0
 
 
-def _binned(u: np.ndarray, v: np.ndarray, val: np.ndarray | None) -> tuple[np.ndarray, list[float]]:
+Extent = tuple[float, float, float, float]  # imshow's (left, right, bottom, top), metres
+
+
+def _binned(u: np.ndarray, v: np.ndarray, val: np.ndarray | None) -> tuple[np.ndarray, Extent]:
     """A (rows, cols) image over the u-v extent: max of ``val`` per cell, or the point count."""
     lo_u, hi_u, lo_v, hi_v = u.min(), u.max(), v.min(), v.max()
     span = max(hi_u - lo_u, hi_v - lo_v, 1e-6)
@@ -56,7 +59,7 @@ def _binned(u: np.ndarray, v: np.ndarray, val: np.ndarray | None) -> tuple[np.nd
         flat = np.full(nv * nu, -np.inf)
         np.maximum.at(flat, iv * nu + iu, val)
         img = np.where(np.isfinite(flat), flat, np.nan).reshape(nv, nu)
-    return img, [lo_u, lo_u + nu * cell, lo_v, lo_v + nv * cell]
+    return img, (float(lo_u), float(lo_u + nu * cell), float(lo_v), float(lo_v + nv * cell))
 
 
 def view_limits(values: np.ndarray, always: np.ndarray) -> tuple[float, float]:

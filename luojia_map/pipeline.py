@@ -526,8 +526,9 @@ def _write_outputs(
             p, res.map_points, res.trajectory.positions, grid=grid
         )
     writers["report.json"] = lambda p: write_json_atomic(p, report.to_dict())
-    if res.scans is not None:
-        writers["scans.csv"] = lambda p: write_text_atomic(p, res.scans.to_csv())
+    scans = res.scans
+    if scans is not None:
+        writers["scans.csv"] = lambda p: write_text_atomic(p, scans.to_csv())
     writers["report.html"] = lambda p: _write_page(p, res, report, cfg, grid)
     for name, write in writers.items():
         try:

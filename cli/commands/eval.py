@@ -64,7 +64,7 @@ def eval_command(
         bool, typer.Option("--force", help="Discard the results already in --out.")
     ] = False,
 ) -> None:
-    """Evaluate methods on every sequence of a suite (results.json, results.md, report.html, plots)."""
+    """Evaluate methods on every sequence of a suite (results.json/.md, report.html, plots)."""
     from luojia_map.evaluation.manifest import load_manifest
     from luojia_map.evaluation.reporting import RESULTS_MD, accuracy_table, write_suite_page
     from luojia_map.evaluation.runner import EvalOptions, run_suite

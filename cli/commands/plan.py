@@ -21,8 +21,8 @@ if TYPE_CHECKING:
     "plan",
     help="Plan a collision-free, dynamically feasible trajectory (A* + B-spline, ESDF-free).\n\n"
     "Writes plan.csv (50 Hz setpoints), plan.json, plan.png and plan.html; with --pairs, "
-    "pairs.csv, pairs.json and plan.html. Exit code 3 when the query has no answer (start/goal outside the map, in an "
-    "obstacle, or unreachable).\n\n"
+    "pairs.csv, pairs.json and plan.html. Exit code 3 when the query has no answer "
+    "(start/goal outside the map, in an obstacle, or unreachable).\n\n"
     "On a bare point cloud, unknown space inside the map's box counts as free (a cloud carries "
     "no free-space information); on an OctoMap with free cells, unknown stays blocked.",
 )

@@ -21,8 +21,11 @@ MAX_SLICES = 15
 MAX_SLICE_PX = 400
 #: Cell codes in the page: the order is the priority of a reduced block.
 UNKNOWN_CODE, FREE_CODE, OCCUPIED_CODE = 0, 1, 2
-_SHADES = ((UNKNOWN_CODE, "#c8c8c8", "unknown (no ray)"), (FREE_CODE, "#ffffff", "free"))
-_SHADES += ((OCCUPIED_CODE, "#111111", "occupied"),)
+_SHADES: tuple[tuple[int, str, str], ...] = (
+    (UNKNOWN_CODE, "#c8c8c8", "unknown (no ray)"),
+    (FREE_CODE, "#ffffff", "free"),
+    (OCCUPIED_CODE, "#111111", "occupied"),
+)
 
 
 def slice_heights(dense: DenseGrid, count: int = MAX_SLICES) -> tuple[list[float], int]:
@@ -46,9 +49,10 @@ def reduced_codes(pixels: np.ndarray, max_px: int = MAX_SLICE_PX) -> tuple[np.nd
     codes = codes[::-1]
     f = max(1, int(np.ceil(max(codes.shape) / max_px)))
     if f > 1:
-        ny, nx = (-(-s // f) * f for s in codes.shape)
+        rows, cols = (int(n) for n in np.shape(codes))
+        ny, nx = -(-rows // f) * f, -(-cols // f) * f
         padded = np.zeros((ny, nx), np.uint8)
-        padded[: codes.shape[0], : codes.shape[1]] = codes
+        padded[:rows, :cols] = codes
         codes = padded.reshape(ny // f, f, nx // f, f).max(axis=(1, 3))
     return np.ascontiguousarray(codes), f
 

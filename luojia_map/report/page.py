@@ -98,7 +98,8 @@ def grid_table(
             cls = ' class="best"' if mark == i else ""
             cells.append(f"<td{cls}>{esc(fmt(v))}</td>")
         lines.append("<tr>" + "".join(cells) + "</tr>")
-    return f'<table class="grid"{ident}><thead><tr>{head}</tr></thead><tbody>{"".join(lines)}</tbody></table>'
+    body = "".join(lines)
+    return f'<table class="grid"{ident}><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
 def records_table(records: Sequence[Mapping[str, object]], table_id: str = "") -> str:

@@ -97,6 +97,21 @@ def refuse_overwrite(paths: Iterable[str | os.PathLike[str]], force: bool) -> No
         raise OutputError(f"{shown} already exists; use --force to overwrite")
 
 
+def check_output_dir(
+    path: str | os.PathLike[str], names: Iterable[str] = (), force: bool = False
+) -> None:
+    """Refuse an output folder the way :class:`OutputDir` would, without creating it.
+
+    Lets a command fail on its outputs before slow work (loading a map) and before anything
+    exists on disk.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{p} exists and is not a folder")
+    if p.is_dir():
+        refuse_overwrite((p / n for n in names), force)
+
+
 @contextlib.contextmanager
 def signals_deferred(redeliver: bool = True) -> Iterator[list[int]]:
     """Hold SIGINT/SIGTERM until the block ends; yields the list of signals that came.
@@ -137,7 +152,8 @@ class OutputDir:
     ``flock`` on ``.luojia.lock``: the kernel drops it when its process dies, so a crash (or
     a reboot that reuses its PID) never leaves the folder locked, while a second live run is
     refused. Files written through :meth:`staged` go in together at :meth:`commit`, so a
-    failure or a Ctrl-C while saving leaves the earlier set whole.
+    failure or a Ctrl-C while saving leaves the earlier set whole. A run that fails leaves no
+    folder behind that it created and did not fill.
     """
 
     def __init__(
@@ -149,6 +165,7 @@ class OutputDir:
         self._lock: Path | None = None
         self._fd: int | None = None
         self._staged: dict[Path, Path] = {}
+        self._created: list[Path] = []  # the folders this run made, outermost first
 
     def file(self, name: str) -> Path:
         return self.path / name
@@ -172,26 +189,39 @@ class OutputDir:
         return done
 
     def __enter__(self) -> OutputDir:
-        if self.path.exists() and not self.path.is_dir():
-            raise OutputError(f"{self.path} exists and is not a folder")
+        check_output_dir(self.path, self.names, self.force)
+        self._created = [p for p in (self.path, *self.path.parents) if not p.exists()][::-1]
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
+            self._remove_created()
             raise OutputError(f"cannot create {self.path}: {exc.strerror or exc}") from None
-        self._acquire()
         try:
+            self._acquire()
             refuse_overwrite((self.path / n for n in self.names), self.force)
         except BaseException:
             self._release()
+            self._remove_created()
             raise
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
         for tmp in self._staged.values():
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
         self._staged.clear()
         self._release()
+        if exc_type is not None:
+            self._remove_created()
+
+    def _remove_created(self) -> None:
+        """Remove the folders this run made, innermost first, while they are empty."""
+        for folder in reversed(self._created):
+            try:
+                folder.rmdir()
+            except OSError:  # not empty (outputs were kept), or already gone
+                break
+        self._created = []
 
     def _acquire(self) -> None:
         import fcntl

@@ -16,6 +16,17 @@ MID360_FRAME_RATE = 10.0  # Hz
 MID360_MIN_RANGE = 0.1  # metres (close-range blind zone of the sensor itself)
 MID360_MAX_RANGE = 40.0  # metres at 10 % reflectivity
 MID360_IMU_RATE = 200.0  # Hz
+#: Full scale of the MID-360's IMU (TDK ICM-40609) at its widest setting: no reading of it
+#: can exceed ±32 g or ±2000 °/s per axis, so one beyond is a corrupt sample, not motion.
+MID360_IMU_ACCEL_RANGE = 32.0 * 9.80665  # m/s²
+MID360_IMU_GYRO_RANGE = float(np.radians(2000.0))  # rad/s
+#: No LiDAR these readers serve returns a point this far (the MID-360: 70 m at 80 %
+#: reflectivity; long-range Livox units: 500 m): one beyond is a corrupt value.
+MAX_POINT_RANGE = 1000.0  # metres
+#: A sweep lasts 0.1 s at the MID-360's 10 Hz (0.2 s at the slowest rate a driver offers);
+#: a point timed later than this after its scan's stamp is corrupt. The readers' unit
+#: detection assumes the same bound (io.codec: one scan lasts at most 1.5 s).
+MAX_SWEEP_S = 1.5
 
 LIDAR_TOPIC = "/livox/lidar"
 IMU_TOPIC = "/livox/imu"

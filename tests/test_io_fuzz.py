@@ -27,6 +27,7 @@ from luojia_map.io.codec import encode_custom_ros1
 from luojia_map.types import LidarScan
 
 from support.io_streams import random_mid360_messages, write_scan_pcd
+from support.mutations import mutate
 from support.paths import REAL_DATA as REAL
 
 
@@ -49,28 +50,9 @@ def read_outcome(path: Path, messages: Counter | None = None) -> tuple[int, str 
         return 0, type(exc).__name__
 
 
-def mutate(data: bytes, ops: list[tuple[str, float, int]]) -> bytes:
-    """Apply bit flips, truncations, garbage insertions and overwrites at relative positions."""
-    buf = bytearray(data)
-    rng = np.random.default_rng(len(ops))
-    for kind, where, arg in ops:
-        if not buf:
-            break
-        pos = min(int(where * len(buf)), len(buf) - 1)
-        if kind == "flip":
-            buf[pos] ^= 1 << (arg % 8)
-        elif kind == "cut":
-            del buf[pos:]
-        elif kind == "insert":
-            buf[pos:pos] = rng.integers(0, 256, arg % 64 + 1, dtype=np.uint8).tobytes()
-        elif kind == "word":  # a length field set to something absurd
-            buf[pos : pos + 4] = struct.pack("<I", [0, 0xFFFFFFFF, 0x7FFFFFFF, arg][arg % 4])
-    return bytes(buf)
-
-
 _OPS = st.lists(
     st.tuples(
-        st.sampled_from(["flip", "cut", "insert", "word"]),
+        st.sampled_from(["flip", "cut", "insert", "word"]),  # the reader-level kinds
         st.floats(0.0, 1.0, allow_nan=False),
         st.integers(0, 2**31 - 1),
     ),

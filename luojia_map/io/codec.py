@@ -30,6 +30,11 @@ class DecodeError(RecordingError):
     """One message could not be decoded (truncated, corrupt or absurd)."""
 
 
+class ImpossibleStamp(DecodeError):
+    """A message's header stamp cannot be a time: nanoseconds of a second beyond 999999999,
+    or seconds before 1970 (ROS never writes either; a corrupt byte does)."""
+
+
 class _Cursor:
     """Reads primitives from a ROS1 or CDR buffer, applying CDR alignment when needed."""
 
@@ -103,6 +108,8 @@ class _Cursor:
             sec, nsec = self.unpack("II", 8, 4)
         else:
             sec, nsec = self.unpack("iI", 8, 4)
+        if nsec >= 1_000_000_000 or sec < 0:
+            raise ImpossibleStamp(f"header stamp {sec} s + {nsec} ns is not a time")
         return sec + nsec * 1e-9, self.string()
 
 

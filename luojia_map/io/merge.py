@@ -21,6 +21,11 @@ from luojia_map.types import ImuSample, LidarScan
 REORDER_WINDOW_S = 2.0
 #: A first-IMU-to-first-LiDAR stamp gap beyond this means the clocks are not synchronised.
 CLOCK_GAP_S = 1.0
+#: A stream's stamp jumping ahead by more than this (s) is held until the stream's next
+#: message: a real gap or clock jump is confirmed by it (stamped at or after the jump), a
+#: corrupt stamp is not (the next one is back near the old time) and is dropped. Unheld, one
+#: flipped bit in a stamp would make every later message of its stream look "backwards".
+STAMP_JUMP_S = 1.0
 
 Message = LidarScan | ImuSample
 
@@ -36,6 +41,11 @@ class StreamCounts:
     filtered_empty: int = 0
     backwards: int = 0
     late: int = 0
+    #: Physically impossible samples dropped: IMU readings beyond the sensor's full scale,
+    #: points farther than any LiDAR sees or timed outside their sweep, stamps that cannot be.
+    imu_out_of_range: int = 0
+    impossible_points: int = 0
+    impossible_stamps: int = 0
     first_lidar: float | None = None
     first_imu: float | None = None
     scans_out: int = 0
@@ -44,6 +54,14 @@ class StreamCounts:
         self.bad += 1
         if self.bad_reason is None:
             self.bad_reason = reason
+
+    def dropped(self) -> dict[str, int]:
+        """The impossible samples dropped, by kind (``report.json["counts"]``)."""
+        return {
+            "imu_out_of_range": self.imu_out_of_range,
+            "impossible_points": self.impossible_points,
+            "impossible_stamps": self.impossible_stamps,
+        }
 
     def warnings(self) -> list[str]:
         """One warning per kind of trouble seen, in a fixed order."""
@@ -72,37 +90,99 @@ class StreamCounts:
                 f"{self.late} message(s) are stamped more than {REORDER_WINDOW_S} s before the "
                 "other sensor's: LiDAR and IMU clocks disagree, so they are not in time order",
             ),
+            (
+                self.imu_out_of_range,
+                f"dropped {self.imu_out_of_range} IMU sample(s) beyond the MID-360 IMU's full "
+                "scale (±32 g, ±2000 °/s): corrupt readings",
+            ),
+            (
+                self.impossible_points,
+                f"dropped {self.impossible_points} point(s) no LiDAR can return (farther than "
+                "1 km, or timed outside their sweep)",
+            ),
+            (
+                self.impossible_stamps,
+                f"dropped {self.impossible_stamps} message(s) with a stamp that cannot be (an "
+                "invalid time, or one jump ahead that the next message contradicts)",
+            ),
         )
         out += [text for n, text in counted if n]
         return out
 
 
+def _stamp(item: Message) -> tuple[float, str]:
+    """The sort key and stream of a message (LiDAR by ``t0``, IMU by ``t``)."""
+    if isinstance(item, LidarScan):
+        return item.t0, "lidar"
+    return item.t, "imu"
+
+
+class _StampCheck:
+    """Per stream: drop messages older than their predecessor, hold big jumps ahead.
+
+    A message stamped more than :data:`STAMP_JUMP_S` after its stream's last one (or a
+    stream's first) waits for the next message of its stream: one stamped at or after it
+    confirms it; an earlier one shows its stamp was corrupt, and it is dropped.
+    """
+
+    def __init__(self, counts: StreamCounts) -> None:
+        self.counts = counts
+        self.last: dict[str, float] = {}
+        self.held: dict[str, Message] = {}
+
+    def accept(self, item: Message) -> list[Message]:
+        """The messages that may go on: none, ``item``, or a confirmed held one and it."""
+        key, stream = _stamp(item)
+        if key < self.last.get(stream, -math.inf):
+            self.counts.backwards += 1
+            return []
+        out: list[Message] = []
+        held = self.held.pop(stream, None)
+        if held is not None:
+            if key >= _stamp(held)[0]:
+                out.append(self._take(held))
+            else:
+                self.counts.impossible_stamps += 1
+        if stream not in self.last or key - self.last[stream] > STAMP_JUMP_S:
+            self.held[stream] = item
+            return out
+        out.append(self._take(item))
+        return out
+
+    def rest(self) -> list[Message]:
+        """The messages still held at the end (nothing contradicts them)."""
+        out = [self._take(m) for m in self.held.values()]
+        self.held.clear()
+        return out
+
+    def _take(self, item: Message) -> Message:
+        key, stream = _stamp(item)
+        self.last[stream] = key
+        if stream == "lidar" and self.counts.first_lidar is None:
+            self.counts.first_lidar = key
+        elif stream == "imu" and self.counts.first_imu is None:
+            self.counts.first_imu = key
+        return item
+
+
 def in_time_order(items: Iterable[Message], counts: StreamCounts) -> Iterator[Message]:
     """``items`` merged by stamp (LiDAR by ``t0``, IMU by ``t``).
 
-    An item older than its own stream's predecessor is dropped (``counts.backwards``); one
-    older than an item already emitted is emitted anyway and counted (``counts.late``).
+    An item older than its own stream's predecessor is dropped (``counts.backwards``), one
+    whose jump ahead the next item contradicts too (``counts.impossible_stamps``, see
+    :class:`_StampCheck`); one older than an item already emitted is emitted anyway and
+    counted (``counts.late``).
     """
-    last: dict[str, float] = {}
+    check = _StampCheck(counts)
     heap: list[tuple[float, int, Message]] = []
     newest = -math.inf
     emitted = -math.inf
+    seq = itertools.count()
     # a None after the last item flushes the heap (one loop, so one place that emits)
-    for seq, item in enumerate(itertools.chain(items, (None,))):
-        if item is not None:
-            if isinstance(item, LidarScan):
-                key, stream = item.t0, "lidar"
-            else:
-                key, stream = item.t, "imu"
-            if key < last.get(stream, -math.inf):
-                counts.backwards += 1
-                continue
-            last[stream] = key
-            if stream == "lidar" and counts.first_lidar is None:
-                counts.first_lidar = key
-            elif stream == "imu" and counts.first_imu is None:
-                counts.first_imu = key
-            heapq.heappush(heap, (key, seq, item))
+    for item in itertools.chain(items, (None,)):
+        for ok in check.accept(item) if item is not None else check.rest():
+            key = _stamp(ok)[0]
+            heapq.heappush(heap, (key, next(seq), ok))
             newest = max(newest, key)
         while heap and (item is None or newest - heap[0][0] > REORDER_WINDOW_S):
             k, _, out = heapq.heappop(heap)

@@ -19,7 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from luojia_map.errors import InputError, RecordingError
-from luojia_map.io.codec import DecodeError, decode_cloud, decode_custom, decode_imu
+from luojia_map.io.codec import (
+    DecodeError,
+    ImpossibleStamp,
+    decode_cloud,
+    decode_custom,
+    decode_imu,
+)
 from luojia_map.io.imu_units import IMU_UNITS, accel_norms, units_from_norms
 from luojia_map.io.info import RecordingInfo, StampSample, topic_rows
 from luojia_map.io.merge import Message, StreamCounts, in_time_order
@@ -27,6 +33,12 @@ from luojia_map.io.scan_filter import ScanFilter
 from luojia_map.io.source import Raw, Source
 from luojia_map.io.sources import open_source
 from luojia_map.io.topics import choose_topics, likely_cause
+from luojia_map.sensors import (
+    MAX_POINT_RANGE,
+    MAX_SWEEP_S,
+    MID360_IMU_ACCEL_RANGE,
+    MID360_IMU_GYRO_RANGE,
+)
 from luojia_map.types import STANDARD_GRAVITY, ImuSample, LidarScan
 
 
@@ -49,6 +61,8 @@ class Recording:
         self.imu_topic = imu_topic
         self.scan_filter = scan_filter
         self.warnings: list[str] = source.warnings
+        #: Physically impossible samples the last pass dropped, by kind (report.json counts).
+        self.counts: dict[str, int] = StreamCounts().dropped()
         self._info: RecordingInfo | None = None
         self.imu_units: str | None = None
         self._imu_scale = 1.0
@@ -100,11 +114,17 @@ class Recording:
         for raw in self._src.raw(topics):
             try:
                 item = self._decode(raw)
+            except ImpossibleStamp:
+                counts.impossible_stamps += 1
+                continue
             except DecodeError as exc:
                 counts.undecodable(f"{raw.topic}: {exc}")
                 continue
             if isinstance(item, LidarScan):
                 item = self._kept(item, counts)
+            elif isinstance(item, ImuSample) and not _within_imu_range(item):
+                counts.imu_out_of_range += 1
+                continue
             if item is not None:
                 yield item
 
@@ -114,8 +134,8 @@ class Recording:
             if raw.topic != self.imu_topic:
                 return None
             t, gyro, acc = decode_imu(raw.data, raw.cdr)
-            if not (_sane(gyro) and _sane(acc) and math.isfinite(t)):
-                raise DecodeError("IMU sample holds NaN/inf or absurd values")
+            if not (np.isfinite(gyro).all() and np.isfinite(acc).all() and math.isfinite(t)):
+                raise DecodeError("IMU sample holds NaN/inf values")
             return ImuSample(t=t, gyro=gyro, accel=acc * self._imu_scale)
         if raw.topic != self.lidar_topic:
             return None
@@ -125,7 +145,12 @@ class Recording:
         return scan
 
     def _kept(self, scan: LidarScan, counts: StreamCounts) -> LidarScan | None:
-        """``scan`` through the scan filter; None if it is empty or left empty (counted)."""
+        """``scan`` without impossible points, through the scan filter; None if it is empty
+        or left empty (counted)."""
+        impossible = _impossible_points(scan)
+        if impossible.any():
+            counts.impossible_points += int(impossible.sum())
+            scan = scan.select(~impossible)
         if scan.num_points == 0:
             counts.empty += 1
             return None
@@ -151,6 +176,7 @@ class Recording:
         finally:
             for text in counts.warnings():
                 self._warn(text)
+            self.counts = counts.dropped()
         if counts.scans_out == 0:
             raise self._no_scan_error(counts)
 
@@ -208,9 +234,21 @@ class Recording:
         self.close()
 
 
-def _sane(v: np.ndarray) -> bool:
-    """Finite and below 1e4 (rad/s, m/s² or g): anything else is a corrupt IMU sample."""
-    return all(-1e4 < x < 1e4 for x in v.tolist())
+def _within_imu_range(s: ImuSample) -> bool:
+    """Whether a sample (SI units) is within the MID-360 IMU's full scale on every axis."""
+    return bool(
+        np.abs(s.accel).max() <= MID360_IMU_ACCEL_RANGE
+        and np.abs(s.gyro).max() <= MID360_IMU_GYRO_RANGE
+    )
+
+
+def _impossible_points(scan: LidarScan) -> np.ndarray:
+    """Mask of points no LiDAR returns: beyond :data:`MAX_POINT_RANGE` on an axis, or timed
+    more than :data:`MAX_SWEEP_S` after the scan's stamp."""
+    if scan.num_points == 0:
+        return np.zeros(0, bool)
+    far = (np.abs(scan.points) > MAX_POINT_RANGE).any(axis=1)
+    return far | (scan.offsets > MAX_SWEEP_S)
 
 
 def open_recording(

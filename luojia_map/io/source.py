@@ -67,13 +67,13 @@ class StreamStatus:
             read = self.bytes_read
             if read >= size or reason.startswith("file ends"):
                 out.append(
-                    f"{name} is cut short ({reason}): read the {n_messages} complete messages "
+                    f"{name} is cut short ({reason}): read the {_messages(n_messages)} "
                     "before the cut"
                 )
             else:
                 out.append(
                     f"{name}: reading stopped at byte {read} of {size} ({_pct(read, size)}): "
-                    f"{reason}; read {n_messages} messages; {hint}"
+                    f"{reason}; read {n_messages} message{'' if n_messages == 1 else 's'}; {hint}"
                 )
         if self.crc_errors:
             out.append(
@@ -87,6 +87,11 @@ class StreamStatus:
                 f"{name}: skipped {self.skipped_chunks} corrupt chunk(s) ({self.skip_reason})"
             )
         return out
+
+
+def _messages(n: int) -> str:
+    """ "1 complete message", "2 complete messages" (and "0 complete messages")."""
+    return f"{n} complete message{'' if n == 1 else 's'}"
 
 
 def _pct(done: int, total: int) -> str:

@@ -18,6 +18,27 @@ from luojia_map.io.rosbag2_source import Db3Source, rosbag2_folder
 from luojia_map.io.source import Source
 
 CLOUD_SUFFIXES = (".pcd", ".ply")
+#: The files of a ``luojia map`` output folder (as luojia_map.pipeline writes them).
+MAP_FOLDER_FILES = (
+    "trajectory.tum",
+    "map.ply",
+    "occupancy.bt",
+    "report.json",
+    "config.toml",
+    "overview.png",
+    "scans.csv",
+    "report.html",
+)
+
+
+def is_map_folder(path: Path) -> bool:
+    """Whether ``path`` is a folder ``luojia map`` wrote (its report.json beside its
+    trajectory or map), which holds results, not a recording."""
+    return (
+        path.is_dir()
+        and (path / "report.json").is_file()
+        and ((path / "trajectory.tum").is_file() or (path / "map.ply").is_file())
+    )
 
 
 def open_source(path: Path) -> Source:
@@ -47,7 +68,12 @@ def open_source(path: Path) -> Source:
 
 
 def _folder_source(path: Path) -> Source:
-    """A ROS2 bag folder, or a folder of .pcd/.ply scans."""
+    """A ROS2 bag folder, or a folder of .pcd/.ply scans (not a map folder's map.ply)."""
+    if is_map_folder(path):
+        raise RecordingError(
+            f"{path}: a luojia map folder (the results of `luojia map`), not a recording; "
+            f"`luojia info {path}` summarises it, and its recording is what `luojia map` reads"
+        )
     if (path / "metadata.yaml").is_file() or any(path.glob("*.db3")) or any(path.glob("*.mcap")):
         return rosbag2_folder(path)
     clouds = sorted(p for p in path.iterdir() if p.suffix.lower() in CLOUD_SUFFIXES)

@@ -223,8 +223,13 @@ class OccupancyGrid:
         """
         o = np.asarray(origin, np.float64).reshape(3)
         pts = np.asarray(points_world, np.float64).reshape(-1, 3)
-        if not np.isfinite(o).all():
+        # Beyond the 16-bit keys nothing can be stored: a diverged estimate's scan (or far
+        # returns) is left out, never an error that ends the run (issue 16).
+        reach = (KEY_OFFSET - 1) * self.resolution
+        if not np.isfinite(o).all() or np.abs(o).max() >= reach:
             return
+        if (np.abs(pts) >= reach).any():
+            pts = pts[(np.abs(pts) < reach).all(axis=1)]
         cells = grid_core.cast_points(pts, o, self.max_range or 0.0, *self._cast_args())
         if cells.num_points == 0:
             return

@@ -27,6 +27,7 @@ from luojia_map.lio.diagnostics import Diagnostics
 from luojia_map.lio.fit import Estimate, Fit, PreparedScan, ScanFitter
 from luojia_map.lio.imu_buffer import ImuBuffer
 from luojia_map.lio.init import InitResult, static_init
+from luojia_map.lio.motion_check import checked_fit
 from luojia_map.lio.predictor import ConstantVelocity, ImuPropagation, Mode, Predictor
 from luojia_map.lio.scan import preprocess
 from luojia_map.lio.state import NavState
@@ -182,6 +183,7 @@ class LioOdometry:
             return None
         tm = {"preprocess": (time.perf_counter() - t_start) * 1e3}
         fit = self._register(prepared, predictor, tm)
+        fit = checked_fit(fit, self._est, prepared.t_end, predictor, self.diagnostics)
         min_eig, min_eig_pos = self._assess(fit)
         t_map = time.perf_counter()
         self._advance(fit, prepared.t_end, predictor)

@@ -105,6 +105,8 @@ class InitReport:
 
     imu_units: str | None  # what the reader found ("g", "mps2"), None when not known
     result: InitResult | None  # None: LiDAR-only, the world not gravity aligned
+    #: The recording's length (s): the rest window averaged cannot be longer. None: unknown.
+    recording_s: float | None = None
 
     @property
     def lidar_only(self) -> bool:
@@ -113,7 +115,12 @@ class InitReport:
     def to_dict(self) -> dict[str, Any]:
         if self.result is None:
             return {"imu_units": self.imu_units, "lidar_only": True, "gravity_aligned": False}
-        return {**self.result.to_report(), "imu_units": self.imu_units, "gravity_aligned": True}
+        out = {**self.result.to_report(), "imu_units": self.imu_units, "gravity_aligned": True}
+        if self.recording_s is not None:
+            # the window asked for (imu.init_time) is what a long recording gives; a shorter
+            # one is averaged whole, and the report says how long that really was
+            out["window_s"] = min(out["window_s"], self.recording_s)
+        return out
 
 
 @dataclass(frozen=True)
@@ -151,6 +158,45 @@ class InputReport:
     imu_topic: str | None  # None: none found, or ``--no-imu``
 
 
+#: Every counter a run keeps (the estimator's and the reader's), reported as 0 when nothing
+#: happened: an empty ``counts`` would not say whether all was well or nothing was counted.
+COUNT_KEYS = (
+    "empty_scans",
+    "scan_time_not_increasing",
+    "time_jumps",
+    "discontinuities",
+    "discontinuities_held",
+    "imu_gap_intervals",
+    "imu_out_of_order",
+    "imu_non_finite",
+    "no_effective_points",
+    "degenerate_scans",
+    "state_jumps",
+    "imu_out_of_range",
+    "impossible_points",
+    "impossible_stamps",
+)
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """Which luojia made a report, when, and from which command line."""
+
+    luojia_version: str
+    started_utc: str  # ISO 8601, seconds
+    command_line: list[str]  # the CLI's; for a library call, the process's (sys.argv)
+
+    @classmethod
+    def now(cls, command_line: list[str] | None = None) -> RunInfo:
+        import datetime
+        import sys
+
+        from luojia_map import __version__
+
+        started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        return cls(__version__, started, list(sys.argv if command_line is None else command_line))
+
+
 @dataclass(frozen=True)
 class OdometryReport:
     """What the estimator made of one stream of messages."""
@@ -178,6 +224,7 @@ class MapReport:
     wall_s: float  # the whole run (reading included for ``luojia map``)
     input: InputReport | None = None
     exploration: dict[str, Any] | None = None  # the occupancy grid's figures
+    run: RunInfo | None = None  # the version, start time and command line of the run
 
     @property
     def scans_per_s(self) -> float:
@@ -204,7 +251,7 @@ class MapReport:
             "kernels": o.kernels,
             "interrupted": o.interrupted,
             "warnings": list(o.warnings),
-            "counts": dict(o.counts),
+            "counts": {**dict.fromkeys(COUNT_KEYS, 0), **o.counts},
             "map": dataclasses.asdict(o.map),
         }
         if o.final_state is not None:
@@ -213,4 +260,6 @@ class MapReport:
             out["input"] = dataclasses.asdict(self.input)
         if self.exploration is not None:
             out["exploration"] = dict(self.exploration)
+        if self.run is not None:
+            out.update(dataclasses.asdict(self.run))
         return out

@@ -26,6 +26,7 @@ import numpy as np
 from luojia_map.config import MapConfig
 from luojia_map.errors import Interrupted, OutputError, RecordingError
 from luojia_map.geometry import matrix_to_quat
+from luojia_map.io.sources import MAP_FOLDER_FILES
 from luojia_map.lio.odometry import STAGES, LioOdometry, ScanResult
 from luojia_map.map_report import (
     DegeneracyReport,
@@ -35,22 +36,14 @@ from luojia_map.map_report import (
     LocalMapReport,
     MapReport,
     OdometryReport,
+    RunInfo,
     stage_timings,
 )
 from luojia_map.outputs import OutputDir, signals_deferred, write_json_atomic, write_text_atomic
 from luojia_map.report.scans import ScanSeries
 from luojia_map.types import ImuSample, LidarScan, Trajectory, format_tum
 
-OUTPUT_NAMES = (
-    "trajectory.tum",
-    "map.ply",
-    "occupancy.bt",
-    "report.json",
-    "config.toml",
-    "overview.png",
-    "scans.csv",
-    "report.html",
-)
+OUTPUT_NAMES = MAP_FOLDER_FILES  # what a run writes; io knows them to tell a map folder
 
 Progress = Callable[[int, int, dict[str, Any]], None]
 
@@ -89,6 +82,11 @@ class MessageSource(Protocol):
         """The reader's warnings, read after the messages (they grow while reading)."""
         ...
 
+    @property
+    def counts(self) -> dict[str, int]:
+        """What the reader dropped, by kind (read after the messages, as the warnings)."""
+        ...
+
     def messages(self) -> Iterable[LidarScan | ImuSample]: ...
 
 
@@ -101,6 +99,7 @@ class MessageStream:
     imu_units: str | None = None
     imu_topic: str | None = STREAM_TOPIC  # any IMU is in the stream itself
     warnings: list[str] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
 
     @classmethod
     def of(cls, messages: Iterable[LidarScan | ImuSample], num_scans: int = 0) -> MessageStream:
@@ -285,7 +284,7 @@ def run_odometry(
         scans=len(log),
         duration_s=duration,
         map_points=len(map_pts),
-        init=InitReport(imu_units=source.imu_units, result=odo.init),
+        init=InitReport(imu_units=source.imu_units, result=odo.init, recording_s=duration),
         timings_ms=stage_timings(STAGES, log.per_scan_ms),
         degeneracy=DegeneracyReport.summarise(
             log.eigs, cfg.estimator.degenerate_eig, odo.diagnostics.degenerate_axis
@@ -294,7 +293,7 @@ def run_odometry(
         kernels="compiled",  # the only kernels there are (luojia_map.native)
         interrupted=interrupted,
         warnings=warnings,
-        counts=odo.counts,
+        counts={**source.counts, **odo.counts},
         map=LocalMapReport(
             voxel_m=cfg.map.voxel,
             window_side_m=cfg.map.window_side,
@@ -316,10 +315,15 @@ def run_odometry(
 
 
 def default_out_dir(input_path: str | os.PathLike[str]) -> Path:
-    """``<input stem>.luojia/`` beside the input."""
+    """``<input stem>.luojia/`` in the working folder (a relative path).
+
+    Every command's default output goes in the working folder: a recording often sits on a
+    read-only data drive, and beside it a run would fail where the user can write.
+    """
     p = Path(input_path)
-    stem = p.name if p.is_dir() else p.stem
-    return p.parent / f"{stem}.luojia"
+    name = p.resolve().name
+    stem = name if p.is_dir() else Path(name).stem
+    return Path(f"{stem}.luojia")
 
 
 def run_mapping(
@@ -334,50 +338,58 @@ def run_mapping(
     force: bool = False,
     progress: Progress | None = None,
     grid_builder: GridBuilder | None = None,
+    command_line: list[str] | None = None,
 ) -> MapResult:
     """Map a recording into ``out_dir`` (default ``<stem>.luojia/``); see the module doc.
 
     Unless ``config.occupancy.enabled`` is off (or a ``grid_builder`` is given), every
     deskewed scan is also ray-cast into an occupancy grid, written as ``occupancy.bt``, and
-    the exploration figures go into ``report.json["exploration"]``.
+    the exploration figures go into ``report.json["exploration"]``. ``command_line`` (the
+    CLI's argv) is recorded in report.json with the version and the start time.
     """
     from luojia_map.io import open_recording
 
+    run_info = RunInfo.now(command_line)
     cfg = config or MapConfig()
     out = Path(out_dir) if out_dir is not None else default_out_dir(input_path)
     occupancy = _occupancy_builder(cfg) if grid_builder is None else None
     t_start = time.perf_counter()
-    with OutputDir(out, OUTPUT_NAMES, force=force) as od:
-        with open_recording(
+    # The recording is opened (its topics and units checked) before the folder is made, so a
+    # wrong path or topic leaves nothing behind; OutputDir removes a folder it made for a run
+    # that then fails.
+    with (
+        open_recording(
             input_path, lidar_topic=lidar_topic, imu_topic=imu_topic, imu_units=cfg.imu.units
-        ) as rec:
-            background = (
-                BackgroundBuilder(occupancy, cfg.occupancy.queue_depth)
-                if occupancy is not None
-                else None
+        ) as rec,
+        OutputDir(out, OUTPUT_NAMES, force=force) as od,
+    ):
+        background = (
+            BackgroundBuilder(occupancy, cfg.occupancy.queue_depth)
+            if occupancy is not None
+            else None
+        )
+        try:
+            res = run_odometry(
+                rec,
+                cfg,
+                no_imu=no_imu,
+                max_scans=max_scans,
+                grid_builder=grid_builder or background,
+                progress=progress,
+                keep_partial_on_interrupt=True,
             )
-            try:
-                res = run_odometry(
-                    rec,
-                    cfg,
-                    no_imu=no_imu,
-                    max_scans=max_scans,
-                    grid_builder=grid_builder or background,
-                    progress=progress,
-                    keep_partial_on_interrupt=True,
-                )
-            finally:
-                if background is not None:
-                    # A few queued scans still land. The reading is over (finished, or
-                    # stopped by a first Ctrl-C), so a press now is dropped, as while saving.
-                    with signals_deferred(redeliver=False):
-                        background.close()
-            info = InputReport(
-                path=str(Path(input_path)),
-                container=getattr(rec, "container", None),
-                lidar_topic=rec.lidar_topic,
-                imu_topic=None if no_imu else rec.imu_topic,
-            )
+        finally:
+            if background is not None:
+                # A few queued scans still land. The reading is over (finished, or
+                # stopped by a first Ctrl-C), so a press now is dropped, as while saving.
+                with signals_deferred(redeliver=False):
+                    background.close()
+        info = InputReport(
+            path=str(Path(input_path)),
+            container=getattr(rec, "container", None),
+            lidar_topic=rec.lidar_topic,
+            imu_topic=None if no_imu else rec.imu_topic,
+        )
         if res.odometry.scans == 0:
             if res.interrupted:  # nothing to save: keep whatever the folder held before
                 raise Interrupted("interrupted before the first scan; nothing written")
@@ -388,6 +400,7 @@ def run_mapping(
             wall_s=wall,
             input=info,
             exploration=_exploration(occupancy, background, res.odometry.duration_s, wall),
+            run=run_info,
         )
         # The first Ctrl-C asked for these files, and a run that got this far is complete:
         # a press while saving is dropped rather than leave a half-written set.
@@ -407,6 +420,10 @@ def _exploration(
     if occupancy is None:
         return None
     figures: dict[str, Any] = dict(occupancy.report(duration, wall))
+    if wall > 0:
+        # The grid's busy time as a share of the run it ran inside: at most 1 (its thread
+        # overlaps the estimator, so the time over "the rest" could exceed 1).
+        figures["occupancy_share_of_mapping"] = min(figures["occupancy_time_s"] / wall, 1.0)
     if background is not None:
         # what the grid really added: the estimator's time blocked on its thread
         waited = background.waited_s

@@ -111,6 +111,9 @@ REPORT_KEYS = {
     "final_state": dict,
     "input": dict,
     "exploration": dict,
+    "luojia_version": str,
+    "started_utc": str,
+    "command_line": list,
 }
 INIT_KEYS = [
     "gravity",
@@ -153,14 +156,17 @@ def _assert_report_layout(rep: dict) -> None:
     assert list(rep["exploration"])[-2:] == ["occupancy_wait_s", "occupancy_added_share"]
 
 
-def test_cli_map_default_out_dir_and_options(lab_bag: Path, tmp_path: Path) -> None:
+def test_cli_map_default_out_dir_and_options(
+    lab_bag: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from luojia_cli.main import run
 
+    monkeypatch.chdir(tmp_path)  # the default folder is in the working folder
     cfg = tmp_path / "c.toml"
     cfg.write_text("[map]\nvoxel = 0.3\n[preprocess]\nevery_nth = 3\n")
     assert run(["map", str(lab_bag), "--config", str(cfg), "--max-scans", "25", "--force"]) == 0
     out = default_out_dir(lab_bag)
-    assert out == lab_bag.parent / "lab.luojia"
+    assert out == Path("lab.luojia") and (tmp_path / "lab.luojia" / "report.json").is_file()
     assert _read_tum(out / "trajectory.tum").shape == (25, 8)
     eff = MapConfig.from_toml(out / "config.toml")
     assert eff.map.voxel == 0.3 and eff.preprocess.every_nth == 3

@@ -11,9 +11,14 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from luojia_map.errors import PlanningError
+
+if TYPE_CHECKING:
+    from luojia_map.plan import PlanningMap
 
 #: ``progress(stage, done, total)``; ``total`` is 0 when unknown.
 StageProgress = Callable[[str, int, int], None]
@@ -22,14 +27,19 @@ DEMO_SCENE = "lab"
 DEMO_PROFILE = "gentle"
 
 
-def _farthest_reachable_goal(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start at the first pose, go to the flown position farthest from it.
+def _plan_ends(pmap: PlanningMap, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """From near the first pose to near the flown position farthest from it.
 
-    Both ends are places the UAV has flown through, so they lie in observed free space.
+    Both are places the UAV has flown through, but a short flight has not seen all around
+    its start (the floor under the take-off stays unknown): each end is moved to the
+    nearest point the planner can use, so every duration ``luojia demo`` accepts plans.
     """
-    start = positions[0]
-    far = positions[int(np.argmax(np.linalg.norm(positions - start, axis=1)))]
-    return start, far
+    first = positions[0]
+    far = positions[int(np.argmax(np.linalg.norm(positions - first, axis=1)))]
+    ends = [pmap.nearest_free(p) for p in (first, far)]
+    if ends[0] is None or ends[1] is None:
+        raise PlanningError("the demo's map has no free space to plan in")
+    return ends[0], ends[1]
 
 
 def run_demo(
@@ -45,12 +55,23 @@ def run_demo(
     from luojia_map.evaluation.metrics import evaluate
     from luojia_map.evaluation.trajectory_io import read_tum
     from luojia_map.grid.load import load_grid
-    from luojia_map.pipeline import run_mapping
-    from luojia_map.plan import PlanConfig, PlanningMap, plan_path, write_plan_outputs
-    from luojia_map.sim import simulate_to_file
+    from luojia_map.outputs import check_output_dir
+    from luojia_map.pipeline import OUTPUT_NAMES, run_mapping
+    from luojia_map.plan import (
+        PLAN_FILES,
+        PlanConfig,
+        PlanningMap,
+        plan_path,
+        write_plan_outputs,
+    )
+    from luojia_map.sim import check_request, simulate_to_file
 
     out = Path(out_dir)
     report_progress = progress or (lambda stage, done, total: None)
+    # Every output is checked before the first is written: a refused demo leaves nothing.
+    check_request(DEMO_SCENE, out / f"{DEMO_SCENE}.bag", DEMO_PROFILE, duration, force)
+    check_output_dir(out / f"{DEMO_SCENE}.luojia", OUTPUT_NAMES, force)
+    check_output_dir(out / "plan", PLAN_FILES, force)
 
     def sim_progress(done: int, total: int, *_: object) -> None:
         report_progress("simulate", done, total)
@@ -80,7 +101,7 @@ def run_demo(
     report_progress("plan", 0, 1)
     plan_cfg = PlanConfig()
     pmap = PlanningMap(load_grid(mapped.out_dir, 0.1), plan_cfg)
-    start, goal = _farthest_reachable_goal(mapped.trajectory.positions)
+    start, goal = _plan_ends(pmap, mapped.trajectory.positions)
     plan = plan_path(pmap, start, goal, plan_cfg)
     write_plan_outputs(plan, out / "plan", pmap, force=force)
     report_progress("plan", 1, 1)

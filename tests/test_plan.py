@@ -343,7 +343,10 @@ def test_cli_exit_codes(room_ply, tmp_path, capsys) -> None:
     assert run(["plan", "--map", str(tmp_path / "nope.ply"), "--pairs", "2"]) == 2
     capsys.readouterr()
     assert run([*base, "--start", "1,1,1", "--goal", "5,3,1.2", "--max-vel", "0"]) == 2
-    assert capsys.readouterr().err.strip() == "error: max_vel must be > 0, got 0.0"
+    assert capsys.readouterr().err.strip() == (
+        "error: Invalid value for '--max-vel': must be in [0.01, 100], got 0.0 "
+        "(see 'luojia plan -h')"
+    )
 
 
 def test_cli_pairs_table(room_ply, tmp_path) -> None:

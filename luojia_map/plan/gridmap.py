@@ -157,6 +157,33 @@ class PlanningMap:
         """Indices (M, 3) of the inflated-free cells."""
         return np.argwhere(~self.blocked)
 
+    def nearest_free(self, point: np.ndarray) -> np.ndarray | None:
+        """Centre of the inflated-free cell nearest ``point`` (None: the map has none).
+
+        Searched in growing cubes around the point's cell (clipped into the box), so a
+        query near free space looks at a few hundred cells, not the whole grid. Every cell
+        outside a cube of half-side r cells lies more than ``r - 0.5`` cells from the point
+        (from its nearest point in the box, if it lies outside, which is nearer still), so
+        the cube's nearest free cell is the answer once it is that close.
+        """
+        p = np.asarray(point, float).reshape(3)
+        centre = np.clip(self.index_of(p[None])[0], 0, self.shape - 1)
+        reach = int(self.shape.max())
+        r = 4
+        while True:
+            lo = np.maximum(centre - r, 0)
+            hi = np.minimum(centre + r + 1, self.shape)
+            window = ~self.blocked[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+            if window.any():
+                pts = self.center_of(np.argwhere(window) + lo)
+                d = np.linalg.norm(pts - p, axis=1)
+                best = int(np.argmin(d))
+                if d[best] <= (r - 0.5) * self.res or r >= reach:
+                    return np.asarray(pts[best])
+            elif r >= reach:
+                return None
+            r *= 2
+
     def signed_distance_field(
         self, lo: np.ndarray | None = None, hi: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from luojia_map.errors import InputError, PlanningError
-from luojia_map.grid.dense import DenseGrid
+from luojia_map.grid.dense import OCCUPIED, DenseGrid
 from luojia_map.plan.bspline import UniformBspline
 from luojia_map.plan.config import PlanConfig
 from luojia_map.plan.costs import DistanceField
@@ -59,21 +59,37 @@ def _xyz(p: np.ndarray) -> str:
 
 
 def _check_endpoint(pmap: PlanningMap, p: np.ndarray, name: str) -> np.ndarray:
-    """Cell index of a start/goal that is usable, else PlanningError saying why."""
+    """Cell index of a start/goal that is usable, else PlanningError saying why (which of
+    outside, obstacle, unknown space or too close) and where the nearest usable point is."""
+    why = _endpoint_problem(pmap, p)
+    if why is None:
+        index: np.ndarray = pmap.index_of(p[None])[0]
+        return index
+    near = pmap.nearest_free(p)
+    hint = (
+        f"; the nearest free point is {_xyz(near)}, {np.linalg.norm(near - p):.2f} m away"
+        if near is not None
+        else f"; the map has no free space at inflation {pmap.inflate:.2f} m"
+    )
+    raise PlanningError(f"{name} {_xyz(p)} is {why}{hint}")
+
+
+def _endpoint_problem(pmap: PlanningMap, p: np.ndarray) -> str | None:
+    """What keeps ``p`` from being a start or goal, None when nothing does."""
     if not pmap.inside(p[None])[0]:
-        raise PlanningError(
-            f"{name} {_xyz(p)} is outside the map (box {_xyz(pmap.lo)} .. {_xyz(pmap.hi)})"
-        )
-    if pmap.is_occupied_raw(p[None])[0]:
-        what = "an obstacle" if pmap.unknown_policy == "free" else "an obstacle or unknown space"
-        raise PlanningError(f"{name} {_xyz(p)} is inside {what}")
+        return f"outside the map (box {_xyz(pmap.lo)} .. {_xyz(pmap.hi)})"
+    index = pmap.index_of(p[None])[0]
+    state = int(pmap.grid.states[tuple(index)])
+    if state == OCCUPIED:
+        return "inside an obstacle"
+    if pmap.is_occupied_raw(p[None])[0]:  # unknown, and unknown space blocks this map
+        return "in unknown space (no ray of the mapping run reached it)"
     if pmap.is_blocked(p[None])[0]:
-        raise PlanningError(
-            f"{name} {_xyz(p)} is within the inflation radius ({pmap.inflate:.2f} m) of an "
-            "obstacle or of the map's edge"
+        return (
+            f"within the inflation radius ({pmap.inflate:.2f} m) of an obstacle, unknown "
+            "space or the map's edge"
         )
-    index: np.ndarray = pmap.index_of(p[None])[0]
-    return index
+    return None
 
 
 def _as_map(grid: DenseGrid | PlanningMap, cfg: PlanConfig) -> PlanningMap:

@@ -210,7 +210,7 @@ def parse_manifest(text: str, base: Path, where: str = "manifest") -> Suite:
         raise InputError(f"{where}: unknown [suite] key(s) {', '.join(sorted(bad))}")
     seq_raw = doc.get("sequence", [])
     if not isinstance(seq_raw, list) or not seq_raw:
-        raise InputError(f"{where}: no [[sequence]] entries")
+        raise InputError(f"{where}: no sequence: a manifest lists one [[sequence]] table each")
     seqs = [_parse_sequence(f"{where}: sequence {i + 1}", r, base) for i, r in enumerate(seq_raw)]
     names = [s.name for s in seqs]
     dup = {n for n in names if names.count(n) > 1}
@@ -237,7 +237,16 @@ def load_manifest(path: PathLike) -> Suite:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{p}: manifest not found")
-    suite = parse_manifest(p.read_text(encoding="utf-8"), p.resolve().parent, where=str(p))
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(
+            f"{p}: not a suite manifest (TOML text) but a binary file; a recording is scored "
+            "with `luojia map` and `luojia evaluate`, a suite of them with a manifest"
+        ) from None
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    suite = parse_manifest(text, p.resolve().parent, where=str(p))
     suite.path = p.resolve()
     return suite
 

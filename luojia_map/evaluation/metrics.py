@@ -6,6 +6,8 @@ Conventions (anchors §F.1, evo 1.38 ``core/sync.py``, ``core/metrics.py``, ``co
   bisecting the longer one, ties to the earlier stamp, as ``evo.core.sync.associate_trajectories``;
 * ATE: SE(3) Umeyama alignment of the estimate onto the reference positions (Umeyama, PAMI
   1991), then ``e_i = ‖p_ref,i − (R p_est,i + t)‖``, reported as RMSE (``evo_ape -a``);
+  ``align="sim3"`` adds the scale (``evo_ape -as``; the RPE then uses the scaled estimate),
+  ``align="none"`` compares the frames as they are (``evo_ape`` without ``-a``);
 * RPE over distance: consecutive pairs (i, j) where j is the first pose whose travelled path
   from i reaches Δ metres (evo ``filter_pairs_by_path``, ``delta_unit=m``), the relative error
   ``E = (Q_i⁻¹Q_j)⁻¹(P_i⁻¹P_j)`` (Sturm et al., TUM RGB-D benchmark, IROS 2012), per pair
@@ -30,6 +32,8 @@ from luojia_map.types import Trajectory
 
 DEFAULT_MAX_DIFF = 0.01
 DEFAULT_RPE_DELTA_M = 1.0
+#: How the estimate is aligned onto the reference before the ATE (evo_ape's -a / -as).
+ALIGNMENTS = ("none", "se3", "sim3")
 
 
 def poses_se3(traj: Trajectory) -> np.ndarray:
@@ -92,6 +96,7 @@ class AteResult:
     reference_positions: np.ndarray  # (N, 3)
     rotation: np.ndarray  # 3×3 alignment rotation
     translation: np.ndarray  # (3,)
+    scale: float = 1.0  # of a sim3 alignment (1 otherwise)
 
     @property
     def rmse(self) -> float:
@@ -109,22 +114,28 @@ class AteResult:
         }
 
 
-def ate(ref: Trajectory, est: Trajectory, align: bool = True) -> AteResult:
-    """ATE of already-associated trajectories (same length, pose i ↔ pose i)."""
+def ate(ref: Trajectory, est: Trajectory, align: bool | str = True) -> AteResult:
+    """ATE of already-associated trajectories (same length, pose i ↔ pose i).
+
+    ``align``: one of :data:`ALIGNMENTS` (True is "se3", False "none").
+    """
+    mode = ("se3" if align else "none") if isinstance(align, bool) else align
+    if mode not in ALIGNMENTS:
+        raise InputError(f"align must be one of {', '.join(ALIGNMENTS)}, got {align!r}")
     if len(ref) != len(est):
         raise InputError("ATE needs associated trajectories of equal length")
     p_ref = np.asarray(ref.positions, dtype=float)
     p_est = np.asarray(est.positions, dtype=float)
-    if align:
+    if mode == "none":
+        R, t, c = np.eye(3), np.zeros(3), 1.0
+    else:
         try:
-            R, t, _ = umeyama(p_est, p_ref, with_scale=False)
+            R, t, c = umeyama(p_est, p_ref, with_scale=mode == "sim3")
         except ValueError as exc:
             raise InputError(f"cannot align the trajectories: {exc}") from None
-    else:
-        R, t = np.eye(3), np.zeros(3)
-    aligned = p_est @ R.T + t
+    aligned = c * p_est @ R.T + t
     errors = np.linalg.norm(aligned - p_ref, axis=1)
-    return AteResult(errors, np.asarray(ref.stamps, float), aligned, p_ref, R, t)
+    return AteResult(errors, np.asarray(ref.stamps, float), aligned, p_ref, R, t, c)
 
 
 def pairs_by_path(positions: np.ndarray, delta: float) -> np.ndarray:
@@ -245,14 +256,21 @@ def evaluate(
     delta_m: float = DEFAULT_RPE_DELTA_M,
     pairs_from: str = "reference",
     offset: float = 0.0,
+    align: str = "se3",
 ) -> Evaluation:
     """Associate, align and score an estimate against a reference, as evo_ape/evo_rpe would."""
     ref_a, est_a = associate(ref, est, max_diff=max_diff, offset=offset)
     if len(ref_a) < 3:
         raise InputError(f"only {len(ref_a)} poses matched the reference; need at least 3")
+    ate_result = ate(ref_a, est_a, align=align)
+    scaled = est_a
+    if ate_result.scale != 1.0:  # sim3: the relative motions are compared at the fitted scale
+        scaled = Trajectory(
+            est_a.stamps, est_a.positions * ate_result.scale, est_a.quaternions, dict(est_a.meta)
+        )
     return Evaluation(
-        ate=ate(ref_a, est_a, align=True),
-        rpe=rpe(ref_a, est_a, delta_m=delta_m, pairs_from=pairs_from),
+        ate=ate_result,
+        rpe=rpe(ref_a, scaled, delta_m=delta_m, pairs_from=pairs_from),
         ref=ref_a,
         est=est_a,
         num_estimate_poses=len(est),

@@ -18,6 +18,8 @@ if TYPE_CHECKING:
 # Only the standard library is imported at module level: typer, rich, numpy and the commands
 # load inside run()'s handlers, so a Ctrl-C during start-up exits 130, not with a traceback.
 INTERRUPTED_EXIT = 130
+#: Click's usage errors (a bad option value, a missing argument) are bad input, as ours are.
+USAGE_EXIT = 2
 
 
 def _register_commands() -> None:
@@ -37,20 +39,23 @@ def run(argv: list[str] | None = None) -> int:
 
 
 def _run(argv: list[str] | None) -> int:
+    from rich.markup import escape
+
     from luojia_cli.app import app
-    from luojia_cli.common import err_console, sigterm_as_interrupt
+    from luojia_cli.common import err_console, remember_invocation, sigterm_as_interrupt
     from luojia_map.errors import Interrupted, LuojiaError
 
+    remember_invocation(list(sys.argv[1:] if argv is None else argv))
     _register_commands()
     code = 0
     try:
         with sigterm_as_interrupt():
-            result = app(args=argv, standalone_mode=False)
+            result = app(args=argv, prog_name="luojia", standalone_mode=False)
         code = result if isinstance(result, int) else 0
         if code == INTERRUPTED_EXIT:  # typer turned a Ctrl-C into a bare exit code
             err_console.print("interrupted", highlight=False)
     except LuojiaError as exc:
-        err_console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+        err_console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False, soft_wrap=True)
         code = exc.exit_code
     except KeyboardInterrupt:
         err_console.print("interrupted", highlight=False)
@@ -67,6 +72,8 @@ def _click_exit_code(exc: Exception, err_console: Console) -> int:
 
     Typer vendors Click, so the classes are matched by shape rather than imported.
     """
+    from rich.markup import escape
+
     exit_code = getattr(exc, "exit_code", None)
     name = type(exc).__name__
     if name == "Exit" and isinstance(exit_code, int):
@@ -76,18 +83,37 @@ def _click_exit_code(exc: Exception, err_console: Console) -> int:
     if name == "Abort":
         err_console.print("aborted", highlight=False)
         return INTERRUPTED_EXIT
-    if hasattr(exc, "show") and isinstance(exit_code, int):
-        exc.show()
-        return exit_code
+    if hasattr(exc, "format_message") and isinstance(exit_code, int):
+        err_console.print(
+            f"[red]error:[/red] {usage_line(exc)}", highlight=False, soft_wrap=True, markup=True
+        )
+        return USAGE_EXIT
     if os.environ.get("LUOJIA_DEBUG"):
         raise exc
     err_console.print(
-        f"[red]internal error:[/red] {type(exc).__name__}: {exc} "
+        f"[red]internal error:[/red] {type(exc).__name__}: {escape(str(exc))} "
         "(a bug in luojia; rerun with LUOJIA_DEBUG=1 for the traceback)",
         highlight=False,
         soft_wrap=True,
     )
     return 1
+
+
+def usage_line(exc: Exception) -> str:
+    """One line for a Click usage error: its message and where to read the help.
+
+    Click prints three lines (usage, "Try ... --help", the error); the usage line is the
+    help's first line anyway, so one line says it all. Typer's validation prefixes some
+    messages with "Value error, ", which says nothing to a user.
+    """
+    from rich.markup import escape
+
+    message = getattr(exc, "format_message", None)
+    text = " ".join(str(message() if callable(message) else exc).split())
+    text = text.replace("Value error, ", "")
+    ctx = getattr(exc, "ctx", None)
+    path = getattr(ctx, "command_path", None) or "luojia"
+    return escape(f"{text} (see '{path} -h')")
 
 
 def main() -> None:

@@ -137,7 +137,7 @@ def test_cli_simulate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert run(["simulate", "corridor", "--out", str(out), "--duration", "1.2"]) == 2
     assert run(["simulate", "moon", "--out", str(tmp_path / "m.bag")]) == 2
     err = capsys.readouterr().err
-    assert "unknown scene 'moon'" in err and "Traceback" not in err
+    assert "'moon' is not one of 'lab', 'corridor', 'cave'" in err and "Traceback" not in err
     assert not (tmp_path / "m.bag").exists()
     assert run(["simulate", "lab", "--out", str(tmp_path / "a.mcap"), "--profile", "wild"]) == 2
     assert (

@@ -2,28 +2,61 @@
 
 from __future__ import annotations
 
+import enum
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from luojia_cli.app import app
-from luojia_cli.common import console, make_progress
+from luojia_cli.app import app, command, new_app
+from luojia_cli.common import LiveProgress, console, flag, positive
 
-datasets_app = typer.Typer(
-    help="Evaluation suites: generate the synthetic one, list the manifests.",
-    no_args_is_help=True,
+datasets_app = new_app(
+    "datasets", "Evaluation suites: generate the synthetic one, list the manifests."
 )
 app.add_typer(datasets_app, name="datasets")
 
+#: The longest sequence one command simulates (s), as `luojia simulate`.
+MAX_DURATION_S = 3600.0
 
-@datasets_app.command("make")
+
+class SuiteName(str, enum.Enum):
+    """The suites that can be generated."""
+
+    synthetic = "synthetic"
+
+
+class RecordingFormat(str, enum.Enum):
+    """The container of a generated recording."""
+
+    bag = "bag"
+    mcap = "mcap"
+
+
+@command(
+    "make",
+    on=datasets_app,
+    help="Generate a suite's recordings, ground truth and manifest (only 'synthetic': the "
+    "simulator's scenes × profiles × seeds), into --out (default: datasets in the working "
+    "folder).",
+    examples=[
+        "luojia datasets make synthetic",
+        "luojia datasets make synthetic --scenes lab --profiles gentle --duration 10",
+    ],
+)
 def make_command(
-    name: Annotated[str, typer.Argument(help="Suite to generate (only 'synthetic').")],
+    name: Annotated[
+        SuiteName, typer.Argument(metavar="NAME", help="Suite to generate.", show_default=False)
+    ],
     out: Annotated[
         Path, typer.Option("--out", help="Folder for synthetic.toml + recordings.")
     ] = Path("datasets"),
-    duration: Annotated[float, typer.Option("--duration", help="Seconds per sequence.")] = 30.0,
+    duration: Annotated[
+        float,
+        typer.Option(
+            "--duration", callback=positive, max=MAX_DURATION_S, help="Seconds per sequence."
+        ),
+    ] = 30.0,
     scenes: Annotated[
         str | None, typer.Option("--scenes", help="Comma-separated scenes (default: all).")
     ] = None,
@@ -32,18 +65,13 @@ def make_command(
     ] = None,
     seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated seeds.")] = "0",
     fmt: Annotated[
-        str, typer.Option("--format", help="bag (ROS1 CustomMsg) | mcap (ROS2 PointCloud2).")
-    ] = "bag",
-    force: Annotated[
-        bool, typer.Option("--force", help="Regenerate sequences already on disk.")
-    ] = False,
+        RecordingFormat,
+        typer.Option("--format", help="bag (ROS1 CustomMsg) or mcap (ROS2 PointCloud2)."),
+    ] = RecordingFormat.bag,
+    force: Annotated[bool, flag("force", "Regenerate sequences already on disk.")] = False,
 ) -> None:
-    """Generate a suite's recordings and ground truth, and its manifest."""
     from luojia_map.errors import InputError
     from luojia_map.evaluation.synthetic import make_synthetic
-
-    if name != "synthetic":
-        raise InputError(f"only the 'synthetic' suite can be generated, not {name!r}")
 
     def split(text: str | None) -> tuple[str, ...] | None:
         return tuple(s.strip() for s in text.split(",") if s.strip()) if text else None
@@ -52,36 +80,41 @@ def make_command(
         seed_list = tuple(int(s) for s in split(seeds) or ("0",))
     except ValueError:
         raise InputError(f"--seeds must be integers, got {seeds!r}") from None
-    bar = make_progress("sequences")  # shown from the first report, after validation passed
-    task = bar.add_task("simulating", total=None, rate="")
+    if any(s < 0 for s in seed_list):
+        raise InputError(f"--seeds must be integers >= 0, got {seeds!r}")
+    with LiveProgress("sequences") as bar:  # drawn on the first report, after validation
+        task = bar.add_task("simulating")
 
-    def progress(done: int, total: int, info: dict[str, Any]) -> None:
-        if not bar.live.is_started:
-            bar.start()
-        bar.update(task, completed=done, total=total, rate=f"{info['sequence']} {info['status']}")
+        def progress(done: int, total: int, info: dict[str, Any]) -> None:
+            bar.update(
+                task, completed=done, total=total, rate=f"{info['sequence']} {info['status']}"
+            )
 
-    try:
         manifest = make_synthetic(
             out,
             duration=duration,
             scenes=split(scenes),
             profiles=split(profiles),
             seeds=seed_list,
-            suffix=f".{fmt.lstrip('.')}",
+            suffix=f".{fmt.value}",
             force=force,
             progress=progress,
         )
-    finally:
-        if bar.live.is_started:
-            bar.stop()
-    console.print(f"wrote {manifest}; run: luojia eval {manifest}", highlight=False)
+    console.print(f"wrote {manifest}; run: luojia eval {manifest}", highlight=False, markup=False)
 
 
-@datasets_app.command("list")
+@command(
+    "list",
+    on=datasets_app,
+    help="List the suite manifests in a folder, their sequences and which files are present.",
+    examples=["luojia datasets list", "luojia datasets list my_suites"],
+)
 def list_command(
-    folder: Annotated[Path, typer.Argument(help="Folder of manifests.")] = Path("datasets"),
+    folder: Annotated[
+        Path,
+        typer.Argument(metavar="FOLDER", help="Folder of manifests (default: datasets)."),
+    ] = Path("datasets"),
 ) -> None:
-    """List the suite manifests in a folder, their sequences and which files are present."""
     from luojia_map.errors import InputError
     from luojia_map.evaluation.manifest import load_manifest
 
@@ -96,4 +129,5 @@ def list_command(
         console.print(
             f"{path}: suite {suite.name!r}, {len(suite.sequences)} sequences, {present} on disk",
             highlight=False,
+            markup=False,
         )

@@ -9,8 +9,13 @@ import typer
 from rich.progress import TaskID
 from rich.table import Table
 
-from luojia_cli.app import app
-from luojia_cli.common import console, make_progress
+from luojia_cli.app import command
+from luojia_cli.common import LiveProgress, console, flag, print_warning
+
+#: The shortest flight the demo maps and plans across: 2 s at rest, then 2 s of flight.
+MIN_DURATION_S = 4.0
+#: The longest (s): the demo is a tour, not a benchmark (`luojia simulate` flies longer).
+MAX_DURATION_S = 600.0
 
 
 def _fmt(value: object, unit: str = "", digits: int = 2) -> str:
@@ -21,26 +26,38 @@ def _fmt(value: object, unit: str = "", digits: int = 2) -> str:
     return f"{value}{unit}"
 
 
-@app.command("demo")
+@command(
+    "demo",
+    help="Simulate a MID-360 lab flight, map it, score it against ground truth and plan "
+    "across it: the whole toolkit on generated data, written into --out (default: "
+    "luojia-demo in the working folder).",
+    examples=["luojia demo", "luojia demo --out luojia-demo --duration 15 --force"],
+)
 def demo_command(
-    out: Annotated[Path, typer.Option("--out", help="Folder for every demo output.")] = Path(
-        "luojia-demo"
-    ),
+    out: Annotated[
+        Path,
+        typer.Option("--out", help="Folder for every demo output (default: luojia-demo)."),
+    ] = Path("luojia-demo"),
     duration: Annotated[
-        float, typer.Option("--duration", min=4.0, help="Flight length in seconds (2 s at rest).")
+        float,
+        typer.Option(
+            "--duration",
+            min=MIN_DURATION_S,
+            max=MAX_DURATION_S,
+            help="Flight length in seconds (2 s at rest).",
+        ),
     ] = 15.0,
-    seed: Annotated[int, typer.Option("--seed", help="Simulator seed.")] = 0,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite an earlier demo.")] = False,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Simulator seed.")] = 0,
+    force: Annotated[bool, flag("force", "Overwrite an earlier demo.")] = False,
 ) -> None:
-    """Simulate a MID-360 lab flight, map it, score it against ground truth, plan across it."""
     from luojia_map.demo import run_demo
 
-    with make_progress() as bar:
+    with LiveProgress() as bar:
         tasks: dict[str, TaskID] = {}
 
         def progress(stage: str, done: int, total: int) -> None:
             if stage not in tasks:
-                tasks[stage] = bar.add_task(stage, total=total or None, rate="")
+                tasks[stage] = bar.add_task(stage, total=total or None)
             bar.update(tasks[stage], completed=done, total=total or None)
 
         s = run_demo(out, duration=duration, seed=seed, force=force, progress=progress)
@@ -68,6 +85,10 @@ def demo_command(
     for name, value in rows:
         table.add_row(name, value)
     console.print(table)
-    console.print(f"outputs: {s['recording']}, {s['map_dir']}/, {s['plan_dir']}/", highlight=False)
+    console.print(
+        f"outputs: {s['recording']}, {s['map_dir']}/, {s['plan_dir']}/",
+        highlight=False,
+        markup=False,
+    )
     for w in s["warnings"]:
-        console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
+        print_warning(w, to=console)

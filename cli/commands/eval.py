@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.progress import Progress, TaskID
+from rich.markup import escape
+from rich.progress import TaskID
 from rich.text import Text
 
-from luojia_cli.app import app
-from luojia_cli.common import console, err_console, make_progress
+from luojia_cli.app import command
+from luojia_cli.common import LiveProgress, console, err_console, finite, flag, positive
 
 if TYPE_CHECKING:
     from luojia_map.evaluation.reporting import Table
@@ -18,10 +20,39 @@ if TYPE_CHECKING:
     from luojia_map.evaluation.runner import SuiteEvent
 
 
-@app.command("eval")
+class Executor(str, enum.Enum):
+    """Where the cells run."""
+
+    local = "local"
+    dask = "dask"
+
+
+#: More workers than this is a typo, not a machine (each is a process mapping a recording).
+MAX_WORKERS = 1024
+
+
+@command(
+    "eval",
+    help="Evaluate a SUITE: every sequence of a manifest × every method, scored against "
+    "ground truth (results.json/.md, report.html, plots in --out; default: eval-<suite name> "
+    "in the working folder).\n\n"
+    "Resumable (--resume), locally or on a Dask cluster. To score ONE trajectory file "
+    "against its ground truth, use `luojia evaluate`.",
+    examples=[
+        "luojia eval datasets/synthetic.toml",
+        "luojia eval datasets/synthetic.toml --methods luojia,kiss-icp --out eval --workers 2",
+        "luojia eval datasets/synthetic.toml --out eval --resume --executor dask "
+        "--scheduler tcp://host:8786",
+    ],
+)
 def eval_command(
     manifest: Annotated[
-        Path, typer.Argument(help="Suite manifest (TOML), e.g. datasets/synthetic.toml.")
+        Path,
+        typer.Argument(
+            metavar="MANIFEST",
+            help="Suite manifest (TOML), e.g. datasets/synthetic.toml.",
+            show_default=False,
+        ),
     ],
     methods: Annotated[
         str,
@@ -32,23 +63,28 @@ def eval_command(
         ),
     ] = "luojia,luojia-lo,kiss-icp",
     out: Annotated[
-        Path | None, typer.Option("--out", help="Output folder (default: eval-<suite name>).")
+        Path | None,
+        typer.Option("--out", help="Output folder (default: eval-<suite name>)."),
     ] = None,
-    workers: Annotated[int, typer.Option("--workers", help="Cells run at the same time.")] = 1,
-    resume: Annotated[
-        bool, typer.Option("--resume", help="Keep finished cells of --out, run the rest.")
-    ] = False,
+    workers: Annotated[
+        int, typer.Option("--workers", min=1, max=MAX_WORKERS, help="Cells run at the same time.")
+    ] = 1,
+    resume: Annotated[bool, flag("resume", "Keep finished cells of --out, run the rest.")] = False,
     retry_failed: Annotated[
-        bool,
-        typer.Option("--retry-failed", help="With --resume: run failed and timed-out cells again."),
+        bool, flag("retry-failed", "With --resume: run failed and timed-out cells again.")
     ] = False,
-    executor: Annotated[str, typer.Option("--executor", help="local | dask.")] = "local",
+    executor: Annotated[
+        Executor, typer.Option("--executor", help="Where the cells run.")
+    ] = Executor.local,
     scheduler: Annotated[
         str | None,
         typer.Option("--scheduler", help="Dask scheduler address (default: start a LocalCluster)."),
     ] = None,
     timeout: Annotated[
-        float, typer.Option("--timeout", help="Seconds before a cell is killed.")
+        float,
+        typer.Option(
+            "--timeout", callback=finite, help="Seconds before a cell is killed (0: no limit)."
+        ),
     ] = 3600.0,
     sequences: Annotated[
         str | None, typer.Option("--sequences", help="Only these sequences (comma-separated).")
@@ -56,15 +92,14 @@ def eval_command(
     rpe_delta: Annotated[
         float | None,
         typer.Option(
-            "--rpe-delta", help="RPE segment length in m (default: the manifest's, else 1)."
+            "--rpe-delta",
+            callback=positive,
+            help="RPE segment length in m (default: the manifest's, else 1).",
         ),
     ] = None,
-    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG figures.")] = False,
-    force: Annotated[
-        bool, typer.Option("--force", help="Discard the results already in --out.")
-    ] = False,
+    plots: Annotated[bool, flag("plots", "Draw the PNG figures (--no-plots: skip them).")] = True,
+    force: Annotated[bool, flag("force", "Discard the results already in --out.")] = False,
 ) -> None:
-    """Evaluate methods on every sequence of a suite (results.json/.md, report.html, plots)."""
     from luojia_map.evaluation.manifest import load_manifest
     from luojia_map.evaluation.reporting import RESULTS_MD, accuracy_table, write_suite_page
     from luojia_map.evaluation.runner import EvalOptions, run_suite
@@ -76,20 +111,16 @@ def eval_command(
         workers=workers,
         resume=resume,
         force=force,
-        executor=executor,
+        executor=executor.value,
         scheduler=scheduler,
         timeout_s=timeout if timeout > 0 else None,
         retry_failed=retry_failed,
         sequences=[s.strip() for s in sequences.split(",")] if sequences else None,
         rpe_delta_m=rpe_delta,
-        plots=not no_plots,
+        plots=plots,
     )
-    bar = make_progress("cells")  # started on the first report, after validation passed
-    try:
+    with LiveProgress("cells") as bar:  # drawn on the first report, after validation passed
         results = run_suite(suite, out, opts, progress=_CellsProgress(bar, suite.name))
-    finally:
-        if bar.live.is_started:  # stopping a bar never shown would print a blank line
-            bar.stop()
     page = write_suite_page(suite, out, results)
     console.print(
         f"ATE [m] / RPE [%] / RPE [deg/m] per cell; full report in {out / RESULTS_MD} and {page}",
@@ -102,9 +133,9 @@ def eval_command(
 class _CellsProgress:
     """The bar of the whole suite, one bar per running cell, a line per failed cell."""
 
-    def __init__(self, bar: Progress, suite: str) -> None:
+    def __init__(self, bar: LiveProgress, suite: str) -> None:
         self.bar = bar
-        self.task = bar.add_task(f"eval {suite}", total=None, rate="")
+        self.task = bar.add_task(f"eval {suite}")
         self.cell_tasks: dict[CellKey, TaskID] = {}
 
     def __call__(self, done: int, total: int, event: SuiteEvent) -> None:
@@ -112,15 +143,11 @@ class _CellsProgress:
         from luojia_map.evaluation.runner import CellsRunning
 
         bar = self.bar
-        if not bar.live.is_started:
-            bar.start()
         bar.update(self.task, completed=done, total=total)
         if isinstance(event, CellsRunning):
             for key, (scans, n) in event.running.items():
                 if key not in self.cell_tasks:
-                    self.cell_tasks[key] = bar.add_task(
-                        f"  {key[0]} × {key[1]}", total=n or None, rate=""
-                    )
+                    self.cell_tasks[key] = bar.add_task(f"  {key[0]} × {key[1]}", total=n or None)
                 bar.update(self.cell_tasks[key], completed=scans, total=n or None, rate="scans")
         elif isinstance(event, EvalCell):
             self.finished(event)
@@ -134,7 +161,7 @@ class _CellsProgress:
         if not cell.ok:
             err_console.print(
                 f"[yellow]{key[0]} × {key[1]}: {cell.status}[/yellow] "
-                f"{str(cell.error or '')[:200]}",
+                f"{escape(str(cell.error or '')[:200])}",
                 highlight=False,
             )
 

@@ -7,43 +7,74 @@ from typing import Annotated, Any
 
 import typer
 
-from luojia_cli.app import app
-from luojia_cli.common import console, make_progress
+from luojia_cli.app import command
+from luojia_cli.common import ImuUnits, LiveProgress, console, flag, invocation, print_warning
 
 
-@app.command("map")
+@command(
+    "map",
+    help="Estimate the trajectory of one recording and build its thinned map and occupancy "
+    "grid.\n\n"
+    "Writes trajectory.tum, map.ply, occupancy.bt, report.json, config.toml, overview.png, "
+    "scans.csv and report.html into --out: by default <recording name>.luojia/ in the "
+    "working folder (not beside the recording, which may sit on a read-only drive).",
+    examples=[
+        "luojia map flight.bag",
+        "luojia map flight.bag --out flight.luojia --config my.toml --max-scans 3000",
+        "luojia map /data/drive.mcap --imu-units g --force",
+        "luojia map scans_folder --no-imu",
+    ],
+)
 def map_command(
     input: Annotated[
         Path,
         typer.Argument(
+            metavar="INPUT",
             help="Recording: ROS1 .bag, ROS2 bag folder (.db3/.mcap), .mcap, or a folder of "
-            ".pcd/.ply scans."
+            ".pcd/.ply scans.",
+            show_default=False,
         ),
     ],
     out: Annotated[
         Path | None,
-        typer.Option("--out", help="Output folder (default: <input stem>.luojia/ beside it)."),
+        typer.Option(
+            "--out", help="Output folder (default: <INPUT name>.luojia in the working folder)."
+        ),
     ] = None,
     config: Annotated[
-        Path | None, typer.Option("--config", help="TOML file overriding the defaults.")
+        Path | None,
+        typer.Option("--config", help="TOML file overriding the defaults (see config.toml)."),
     ] = None,
-    lidar_topic: Annotated[str | None, typer.Option("--lidar-topic", help="LiDAR topic.")] = None,
-    imu_topic: Annotated[str | None, typer.Option("--imu-topic", help="IMU topic.")] = None,
+    lidar_topic: Annotated[
+        str | None, typer.Option("--lidar-topic", help="LiDAR topic (default: found by type).")
+    ] = None,
+    imu_topic: Annotated[
+        str | None, typer.Option("--imu-topic", help="IMU topic (default: found by type).")
+    ] = None,
+    imu_units: Annotated[
+        ImuUnits | None,
+        typer.Option(
+            "--imu-units",
+            help="IMU acceleration units (default: the config's imu.units, auto = detected "
+            "from the rest norm).",
+        ),
+    ] = None,
     max_scans: Annotated[
         int | None, typer.Option("--max-scans", min=1, help="Stop after N scans.")
     ] = None,
-    no_imu: Annotated[
-        bool, typer.Option("--no-imu", help="LiDAR-only (constant-velocity) odometry.")
-    ] = False,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")] = False,
+    imu: Annotated[
+        bool, flag("imu", "Fuse the IMU (--no-imu: LiDAR-only, constant-velocity odometry).")
+    ] = True,
+    force: Annotated[bool, flag("force", "Overwrite existing outputs.")] = False,
 ) -> None:
-    """Estimate the trajectory and build the thinned map (trajectory.tum, map.ply, report.json)."""
     from luojia_map.config import MapConfig
     from luojia_map.pipeline import run_mapping
 
     cfg = MapConfig.from_toml(config) if config is not None else MapConfig()
-    with make_progress("scans") as bar:
-        task = bar.add_task("mapping", total=None, rate="")
+    if imu_units is not None:
+        cfg = cfg.with_overrides({"imu.units": imu_units.value})
+    with LiveProgress("scans") as bar:
+        task = bar.add_task("mapping")
 
         def progress(done: int, total: int, info: dict[str, Any]) -> None:
             bar.update(
@@ -60,9 +91,10 @@ def map_command(
             lidar_topic=lidar_topic,
             imu_topic=imu_topic,
             max_scans=max_scans,
-            no_imu=no_imu,
+            no_imu=not imu,
             force=force,
             progress=progress,
+            command_line=invocation(),
         )
     rep, odo = result.report, result.report.odometry
     console.print(
@@ -71,6 +103,7 @@ def map_command(
         f"{' [LiDAR-only]' if odo.lidar_only else ''} -> {result.out_dir}",
         highlight=False,
         soft_wrap=True,
+        markup=False,
     )
     for w in odo.warnings:
-        console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
+        print_warning(w, to=console)

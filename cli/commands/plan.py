@@ -2,59 +2,98 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from luojia_cli.app import app
-from luojia_cli.common import console, make_progress, parse_xyz
+from luojia_cli.app import command
+from luojia_cli.common import LiveProgress, check_grid_cells, console, flag, parse_xyz, within
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from luojia_map.evaluation.results import JsonValue
-    from luojia_map.plan import QueryRow
+    from luojia_map.plan import PlanningMap, QueryRow
+
+#: The most random queries one --pairs run draws (each is a full plan: minutes per thousand).
+MAX_PAIRS = 100_000
+#: The widest inflation, in cells: its ball has (2·100 + 1)³ offsets, dilated over the map.
+MAX_INFLATION_CELLS = 100
+_POINT_HELP = "X,Y,Z in metres, or first-pose / last-pose of a `luojia map` folder's trajectory"
 
 
-# The help is given here, not as the docstring: rich shows a docstring's line breaks as they
-# are, and this text must stay on the lines it has (wrapped by the terminal).
-@app.command(
+@command(
     "plan",
     help="Plan a collision-free, dynamically feasible trajectory (A* + B-spline, ESDF-free).\n\n"
     "Writes plan.csv (50 Hz setpoints), plan.json, plan.png and plan.html; with --pairs, "
-    "pairs.csv, pairs.json and plan.html. Exit code 3 when the query has no answer "
-    "(start/goal outside the map, in an obstacle, or unreachable).\n\n"
+    "pairs.csv, pairs.json and plan.html; into --out (default: plan_out in the working "
+    "folder). Exit code 3 when the query has no answer (start/goal outside the map, in an "
+    "obstacle or unknown space, or unreachable); the error names the nearest free point.\n\n"
     "On a bare point cloud, unknown space inside the map's box counts as free (a cloud carries "
     "no free-space information); on an OctoMap with free cells, unknown stays blocked.",
+    examples=[
+        "luojia plan --map flight.luojia --start first-pose --goal last-pose",
+        "luojia plan --map flight.luojia --start 0,0,1 --goal 4.5,-2,1.2 --max-vel 2 --out plan",
+        "luojia plan --map room.ply --pairs 100 --seed 0 --out whatif",
+    ],
 )
 def plan_command(
     map_path: Annotated[
-        Path, typer.Option("--map", help="PLY/PCD cloud, OctoMap .bt, or a `luojia map` folder.")
+        Path,
+        typer.Option("--map", help="PLY/PCD/LAS cloud, OctoMap .bt/.ot, or a `luojia map` folder."),
     ],
-    start: Annotated[str | None, typer.Option("--start", help="Start X,Y,Z (m).")] = None,
-    goal: Annotated[str | None, typer.Option("--goal", help="Goal X,Y,Z (m).")] = None,
-    max_vel: Annotated[float, typer.Option("--max-vel", help="Speed limit (m/s).")] = 2.0,
-    max_acc: Annotated[float, typer.Option("--max-acc", help="Acceleration limit (m/s²).")] = 3.0,
-    max_jerk: Annotated[float, typer.Option("--max-jerk", help="Jerk limit (m/s³).")] = 4.0,
+    start: Annotated[str | None, typer.Option("--start", help=f"Start: {_POINT_HELP}.")] = None,
+    goal: Annotated[str | None, typer.Option("--goal", help=f"Goal: {_POINT_HELP}.")] = None,
+    max_vel: Annotated[
+        float,
+        typer.Option("--max-vel", callback=within(0.01, 100), help="Speed limit (m/s, ≤ 100)."),
+    ] = 2.0,
+    max_acc: Annotated[
+        float,
+        typer.Option(
+            "--max-acc", callback=within(0.01, 100), help="Acceleration limit (m/s², ≤ 100)."
+        ),
+    ] = 3.0,
+    max_jerk: Annotated[
+        float,
+        typer.Option("--max-jerk", callback=within(0.01, 1000), help="Jerk limit (m/s³, ≤ 1000)."),
+    ] = 4.0,
     resolution: Annotated[
-        float, typer.Option("--resolution", help="Occupancy cell size (m).")
+        float,
+        typer.Option(
+            "--resolution", callback=within(0.01, 10), help="Occupancy cell size (m, 0.01-10)."
+        ),
     ] = 0.1,
     inflate: Annotated[
-        float, typer.Option("--inflate", help="Vehicle radius + margin added to obstacles (m).")
+        float,
+        typer.Option(
+            "--inflate",
+            callback=within(0, 10),
+            help="Vehicle radius + margin added to obstacles (m, ≤ 10).",
+        ),
     ] = 0.3,
-    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("plan_out"),
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")] = False,
+    out: Annotated[
+        Path, typer.Option("--out", help="Output folder (default: plan_out in the working folder).")
+    ] = Path("plan_out"),
+    force: Annotated[bool, flag("force", "Overwrite existing outputs.")] = False,
     pairs: Annotated[
         int | None,
-        typer.Option("--pairs", help="Run N random what-if queries between free cells instead."),
+        typer.Option(
+            "--pairs",
+            min=1,
+            max=MAX_PAIRS,
+            help="Run N random what-if queries between free cells instead.",
+        ),
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed for --pairs.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Random seed for --pairs.")] = 0,
 ) -> None:
-    """Plan a trajectory between two points of a map (the help is above)."""
     import numpy as np
 
     from luojia_map.errors import InputError, Interrupted, PlanningError
     from luojia_map.grid.load import load_grid_info
-    from luojia_map.outputs import OutputDir
+    from luojia_map.outputs import OutputDir, check_output_dir
     from luojia_map.plan import (
         PLAN_FILES,
         QUERY_FILES,
@@ -71,22 +110,23 @@ def plan_command(
         raise InputError("give --start and --goal, or --pairs N")
     if pairs is not None and (start is not None or goal is not None):
         raise InputError("--pairs draws its own queries: drop --start/--goal")
-    if not resolution > 0:
-        raise InputError(f"--resolution must be > 0, got {resolution}")
+    if inflate > MAX_INFLATION_CELLS * resolution:
+        raise InputError(
+            f"--inflate {inflate:g} m is over {MAX_INFLATION_CELLS} cells of --resolution "
+            f"{resolution:g} m: use coarser cells for so wide a margin"
+        )
     cfg = PlanConfig(max_vel=max_vel, max_acc=max_acc, max_jerk=max_jerk, inflate=inflate)
-    cfg.validate()
-    p0 = parse_xyz(start, "--start") if start is not None else None
-    p1 = parse_xyz(goal, "--goal") if goal is not None else None
-    names = QUERY_FILES if pairs is not None else PLAN_FILES
-    # Refuse an overwrite before loading the map (which can take a while).
-    with OutputDir(out, names, force=force):
-        pass
+    ends = [_end_point(text, name, map_path) for text, name in ((start, "start"), (goal, "goal"))]
+    # Refuse an overwrite before loading the map (which can take a while); nothing is made
+    # on disk until there is something to write.
+    check_output_dir(out, QUERY_FILES if pairs is not None else PLAN_FILES, force)
+    check_grid_cells(map_path, resolution)
     grid, kind = load_grid_info(map_path, resolution)
     pmap = PlanningMap(grid, cfg)
     extra: dict[str, JsonValue] = {"map_path": str(map_path), "map_kind": kind}
 
     if pairs is None:
-        assert p0 is not None and p1 is not None  # both given: checked above
+        p0, p1 = (_usable(end, pmap) for end in ends)
         result = plan_path(pmap, p0, p1, cfg)
         write_plan_outputs(result, out, pmap, force=force, extra=extra)
         ms = result.planning_ms
@@ -100,12 +140,13 @@ def plan_command(
             f"reallocation {ms['reallocation']:.1f}) -> {out}",
             highlight=False,
             markup=False,
+            soft_wrap=True,
         )
         return
 
     queries = random_queries(pmap, pairs, np.random.default_rng(seed), cfg.pairs_min_distance)
-    with OutputDir(out, QUERY_FILES, force=force) as od, make_progress("queries") as bar:
-        task = bar.add_task("planning", total=len(queries), rate="")
+    with OutputDir(out, QUERY_FILES, force=force) as od, LiveProgress("queries") as bar:
+        task = bar.add_task("planning", total=len(queries))
         ok = [0]
 
         def progress(done: int, total: int, row: QueryRow) -> None:
@@ -123,3 +164,51 @@ def plan_command(
         f"{len(good)}/{len(rows)} queries succeeded; median planning {med} -> {out}",
         highlight=False,
     )
+
+
+@dataclass(frozen=True)
+class _End:
+    """A start or goal as given: a point, or a named pose of the map's trajectory."""
+
+    role: str  # "start" or "goal"
+    point: np.ndarray
+    pose: str | None  # "first-pose" / "last-pose", None for X,Y,Z
+
+
+def _end_point(text: str | None, role: str, map_path: Path) -> _End | None:
+    """``--start``/``--goal``: X,Y,Z, or a pose of the map folder's trajectory (first/last)."""
+    import numpy as np
+
+    from luojia_map.map_folder import POSE_NAMES, trajectory_pose
+
+    if text is None:
+        return None
+    name = text.strip().lower()
+    for pose in POSE_NAMES:
+        if name == pose:
+            return _End(role, trajectory_pose(map_path, pose), pose)
+    return _End(role, np.array(parse_xyz(text, f"--{role}")), None)
+
+
+def _usable(end: _End | None, pmap: PlanningMap) -> np.ndarray:
+    """The point to plan from or to. A trajectory pose the planner cannot use (a short
+    flight leaves the floor under its take-off unknown) moves to the nearest free point,
+    and says so; a point typed in is taken as it is (the planner explains a refusal)."""
+    assert end is not None  # both ends given: checked before the map was loaded
+    if end.pose is None or not pmap.is_blocked(end.point[None])[0]:
+        return end.point
+    near = pmap.nearest_free(end.point)
+    if near is None:
+        return end.point  # the planner's error says the map has no free space
+    console.print(
+        f"{end.role}: the {end.pose.replace('-', ' ')} ({_xyz(end.point)}) is too close to an "
+        f"obstacle or unknown space; using the nearest free point ({_xyz(near)})",
+        highlight=False,
+        markup=False,
+        soft_wrap=True,
+    )
+    return near
+
+
+def _xyz(p: np.ndarray) -> str:
+    return ", ".join(f"{v:.2f}" for v in p)

@@ -7,26 +7,31 @@ from typing import Annotated
 
 import typer
 
-from luojia_cli.app import app
-from luojia_cli.common import console
+from luojia_cli.app import command
+from luojia_cli.common import console, flag, writing
 
 
-@app.command("report")
+@command(
+    "report",
+    help="Write a map folder's self-contained HTML page (3-D view, occupancy slices, timings, "
+    "...) from its files: MAPDIR/report.html (the folder's own page, rewritten) unless --out "
+    "names another file.",
+    examples=["luojia report flight.luojia", "luojia report flight.luojia --out /tmp/flight.html"],
+)
 def report_command(
     map_dir: Annotated[
-        Path, typer.Argument(metavar="MAPDIR", help="A `luojia map` output folder.")
+        Path,
+        typer.Argument(metavar="MAPDIR", help="A `luojia map` output folder.", show_default=False),
     ],
     out: Annotated[
         Path | None,
         typer.Option("--out", help="Page to write (default: MAPDIR/report.html, rewritten)."),
     ] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Overwrite an existing --out file.")
-    ] = False,
+    force: Annotated[bool, flag("force", "Overwrite an existing --out file.")] = False,
 ) -> None:
-    """Write the map's self-contained HTML page (3-D view, occupancy slices, timings, ...)."""
     from luojia_map.report import write_map_page
 
-    path = write_map_page(map_dir, out, force=force)
+    with writing(out or map_dir / "report.html"):
+        path = write_map_page(map_dir, out, force=force)
     size_mb = path.stat().st_size / 1e6
-    console.print(f"wrote {path} ({size_mb:.1f} MB)", highlight=False, soft_wrap=True)
+    console.print(f"wrote {path} ({size_mb:.1f} MB)", highlight=False, soft_wrap=True, markup=False)

@@ -109,6 +109,19 @@ def trajectory_pose(folder: str | os.PathLike[str], which: PoseName) -> np.ndarr
     return np.asarray(positions[0] if which == "first-pose" else positions[-1], float)
 
 
+def map_extent(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The box (lo, hi) a map covers: a grid file's cells, a cloud's points, or a map
+    folder's occupancy.bt (else map.ply); for sizing a grid before it is built."""
+    from luojia_map.grid.load import load_cloud, load_grid_info, resolve_map_source
+
+    source = resolve_map_source(path)
+    if source.suffix.lower() in (".bt", ".ot"):
+        grid = load_grid_info(source, None)[0]
+        return grid.origin, grid.origin + np.array(grid.shape) * grid.resolution
+    points = load_cloud(source)[0]
+    return points.min(axis=0), points.max(axis=0)
+
+
 def summarise_map_folder(folder: str | os.PathLike[str]) -> MapFolderSummary:
     """Read a map folder's report, trajectory and grid into a :class:`MapFolderSummary`."""
     from luojia_map.grid.load import load_cloud

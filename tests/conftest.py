@@ -43,3 +43,14 @@ def sim_bags(tmp_path_factory: pytest.TempPathFactory) -> SimBags:
 def lab_bag(sim_bags: SimBags) -> Path:
     """A 25 s gentle flight in the lab (250 scans), the recording the reliability tests run."""
     return sim_bags("lab", 25.0)
+
+
+@pytest.fixture(scope="session")
+def lab_map(sim_bags: SimBags, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A ``luojia map`` folder of an 8 s gentle lab flight (80 scans), made once; the CLI
+    tests read it (never write into it)."""
+    from luojia_map.pipeline import run_mapping
+
+    out = tmp_path_factory.mktemp("lab-map") / "lab.luojia"
+    run_mapping(sim_bags("lab", 8.0), out)
+    return out

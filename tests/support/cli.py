@@ -16,7 +16,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -194,3 +194,69 @@ def run_cli(args: list[str], timeout: float = 300.0, **kw: Any) -> tuple[int, Cl
     with run:
         code = run.finish(timeout)
     return code, run
+
+
+def luojia(
+    args: list[str], *, cwd: Path | None = None, timeout: float = 300.0, prefix: list[str] = ()
+) -> subprocess.CompletedProcess[str]:
+    """``luojia ARGS`` as a script runs it: pipes (no terminal), exit code and both streams.
+
+    ``prefix`` runs the console script through another command (see :func:`read_only`).
+    """
+    env = {**os.environ, "COLUMNS": "300", "TERM": "dumb"}
+    env.pop("LUOJIA_DEBUG", None)
+    return subprocess.run(
+        [*prefix, str(LUOJIA), *args],
+        cwd=cwd,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def error_line(proc: subprocess.CompletedProcess[str]) -> str:
+    """The one line a failed run printed on stderr; AssertionError if it printed more, or a
+    traceback, or an internal error."""
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, f"{proc.args}: stderr is not one line:\n{proc.stderr}"
+    assert lines[0].startswith("error: "), f"{proc.args}: {lines[0]}"
+    assert "Traceback" not in proc.stderr and "internal error" not in proc.stderr
+    return lines[0]
+
+
+def tree(folder: Path) -> set[str]:
+    """Every file and folder under ``folder`` (relative paths): what a run may not add."""
+    return {p.relative_to(folder).as_posix() for p in folder.rglob("*")}
+
+
+@contextlib.contextmanager
+def read_only(folder: Path) -> Iterator[list[str]]:
+    """Make ``folder`` read-only for one luojia run; yields the ``prefix`` for :func:`luojia`.
+
+    Root writes through file modes, so for root the run gets a mount namespace of its own in
+    which ``folder`` is a read-only bind mount (a real ``EROFS``, as on a write-protected data
+    drive); anyone else gets the folder at mode 0555 (``EACCES``). Skips the test when root
+    may not make a mount namespace.
+    """
+    import pytest
+
+    if os.geteuid() != 0:
+        mode = folder.stat().st_mode
+        folder.chmod(0o555)
+        try:
+            yield []
+        finally:
+            folder.chmod(mode)
+        return
+    script = 'mount --bind -o ro "$1" "$1" && shift && exec "$@"'
+    prefix = ["unshare", "--mount", "sh", "-c", script, "sh", str(folder)]
+    # succeeds only where the mount worked and then refused the write
+    probe = subprocess.run(
+        [*prefix, "sh", "-c", 'touch "$0/.probe" 2>/dev/null && exit 1 || exit 0', str(folder)],
+        capture_output=True,
+    )
+    if probe.returncode != 0 or (folder / ".probe").exists():
+        pytest.skip("cannot make a read-only mount here (unshare --mount not permitted)")
+    yield prefix

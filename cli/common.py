@@ -9,7 +9,7 @@ import signal
 from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -27,6 +27,19 @@ console = Console()
 err_console = Console(stderr=True)
 
 _invocation: list[str] = []
+
+
+#: The longest flight one command simulates (s), `simulate` and `datasets make` alike: an hour
+#: is far beyond a UAV battery.
+MAX_SIMULATED_S = 3600.0
+
+#: ``--lidar-topic`` / ``--imu-topic`` of the commands that read a recording.
+LidarTopic = Annotated[
+    str | None, typer.Option("--lidar-topic", help="LiDAR topic (default: found by type).")
+]
+ImuTopic = Annotated[
+    str | None, typer.Option("--imu-topic", help="IMU topic (default: found by type).")
+]
 
 
 def remember_invocation(args: list[str]) -> None:
@@ -97,6 +110,12 @@ class LiveProgress:
             if exc_type is not None:
                 self.bar.live.transient = True  # erased on a terminal, never printed to a file
             self.bar.stop()
+
+
+def say(text: str, to: Console = console) -> None:
+    """One message, printed as it is: no markup (brackets stay), no highlighting, and long
+    lines left to the terminal to wrap (a path stays whole to copy)."""
+    to.print(text, highlight=False, markup=False, soft_wrap=True)
 
 
 def print_warning(text: str, to: Console = err_console) -> None:

@@ -9,15 +9,12 @@ from typing import Annotated, Any
 import typer
 
 from luojia_cli.app import app, command, new_app
-from luojia_cli.common import LiveProgress, console, flag, positive
+from luojia_cli.common import MAX_SIMULATED_S, LiveProgress, flag, positive, say
 
 datasets_app = new_app(
     "datasets", "Evaluation suites: generate the synthetic one, list the manifests."
 )
 app.add_typer(datasets_app, name="datasets")
-
-#: The longest sequence one command simulates (s), as `luojia simulate`.
-MAX_DURATION_S = 3600.0
 
 
 class SuiteName(str, enum.Enum):
@@ -54,7 +51,7 @@ def make_command(
     duration: Annotated[
         float,
         typer.Option(
-            "--duration", callback=positive, max=MAX_DURATION_S, help="Seconds per sequence."
+            "--duration", callback=positive, max=MAX_SIMULATED_S, help="Seconds per sequence."
         ),
     ] = 30.0,
     scenes: Annotated[
@@ -100,7 +97,7 @@ def make_command(
             force=force,
             progress=progress,
         )
-    console.print(f"wrote {manifest}; run: luojia eval {manifest}", highlight=False, markup=False)
+    say(f"wrote {manifest}; run: luojia eval {manifest}")
 
 
 @command(
@@ -126,8 +123,4 @@ def list_command(
     for path in paths:
         suite = load_manifest(path)
         present = sum(1 for s in suite.sequences if s.path.exists())
-        console.print(
-            f"{path}: suite {suite.name!r}, {len(suite.sequences)} sequences, {present} on disk",
-            highlight=False,
-            markup=False,
-        )
+        say(f"{path}: suite {suite.name!r}, {len(suite.sequences)} sequences, {present} on disk")

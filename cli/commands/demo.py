@@ -10,7 +10,7 @@ from rich.progress import TaskID
 from rich.table import Table
 
 from luojia_cli.app import command
-from luojia_cli.common import LiveProgress, console, flag, print_warning
+from luojia_cli.common import LiveProgress, console, flag, print_warning, say
 
 #: The shortest flight the demo maps and plans across: 2 s at rest, then 2 s of flight.
 MIN_DURATION_S = 4.0
@@ -85,10 +85,6 @@ def demo_command(
     for name, value in rows:
         table.add_row(name, value)
     console.print(table)
-    console.print(
-        f"outputs: {s['recording']}, {s['map_dir']}/, {s['plan_dir']}/",
-        highlight=False,
-        markup=False,
-    )
+    say(f"outputs: {s['recording']}, {s['map_dir']}/, {s['plan_dir']}/")
     for w in s["warnings"]:
         print_warning(w, to=console)

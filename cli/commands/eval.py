@@ -12,7 +12,7 @@ from rich.progress import TaskID
 from rich.text import Text
 
 from luojia_cli.app import command
-from luojia_cli.common import LiveProgress, console, err_console, finite, flag, positive
+from luojia_cli.common import LiveProgress, console, err_console, finite, flag, positive, say
 
 if TYPE_CHECKING:
     from luojia_map.evaluation.reporting import Table
@@ -122,11 +122,7 @@ def eval_command(
     with LiveProgress("cells") as bar:  # drawn on the first report, after validation passed
         results = run_suite(suite, out, opts, progress=_CellsProgress(bar, suite.name))
     page = write_suite_page(suite, out, results)
-    console.print(
-        f"ATE [m] / RPE [%] / RPE [deg/m] per cell; full report in {out / RESULTS_MD} and {page}",
-        markup=False,
-        highlight=False,
-    )
+    say(f"ATE [m] / RPE [%] / RPE [deg/m] per cell; full report in {out / RESULTS_MD} and {page}")
     console.print(render_table(accuracy_table(results)), highlight=False, soft_wrap=True)
 
 

@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from luojia_cli.app import command
-from luojia_cli.common import console, finite, flag, positive, print_warning
+from luojia_cli.common import console, finite, flag, positive, print_warning, say
 
 
 class TrajectoryFormat(str, enum.Enum):
@@ -127,17 +127,11 @@ def evaluate_command(
         else f"RPE: no segment of {res['rpe_delta_m']:g} m on this path (use a smaller --delta)"
     )
     scale = f", scale {res['alignment_scale']:.4f}" if align is Align.sim3 else ""
-    console.print(
+    say(
         f"ATE RMSE {res['ate_rmse_m']:.4f} m (max {res['ate_max_m']:.4f} m, "
         f"{res['matched_poses']} matched of {res['estimate_poses']} poses, "
         f"align {align.value}{scale})\n"
-        f"{rpe} (path {res['path_length_m']:.1f} m)",
-        highlight=False,
-        markup=False,
+        f"{rpe} (path {res['path_length_m']:.1f} m)"
     )
     if out is not None:
-        console.print(
-            f"wrote {out / 'evaluation.json'}, overlay.png, errors.png",
-            highlight=False,
-            markup=False,
-        )
+        say(f"wrote {out / 'evaluation.json'}, overlay.png, errors.png")

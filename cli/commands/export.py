@@ -11,11 +11,11 @@ import typer
 from luojia_cli.app import command
 from luojia_cli.common import (
     check_grid_cells,
-    console,
     finite,
     flag,
     positive,
     print_warning,
+    say,
     writing,
 )
 
@@ -103,15 +103,9 @@ def export_command(
     if transform is not None:
         tr = load_transform(transform)
         if tr.residuals is not None:
-            console.print(
-                f"control-point fit: scale {tr.scale:.6f}, RMS residual {tr.rms:.4f} m",
-                highlight=False,
-                soft_wrap=True,
-            )
+            say(f"control-point fit: scale {tr.scale:.6f}, RMS residual {tr.rms:.4f} m")
             for name, r in zip(tr.names, tr.residuals, strict=True):
-                console.print(
-                    f"  {name}: residual {r:.4f} m", highlight=False, soft_wrap=True, markup=False
-                )
+                say(f"  {name}: residual {r:.4f} m")
     with writing(to):
         result = export_map(
             map_path,
@@ -127,12 +121,7 @@ def export_command(
         print_warning(w)
     what = "points" if result.format in POINT_FORMATS else "known cells"
     extra = f" (slice at z = {result.slice.height:.2f} m)" if result.slice is not None else ""
-    console.print(
-        f"wrote {', '.join(str(p) for p in result.paths)}: {result.count} {what}{extra}",
-        highlight=False,
-        soft_wrap=True,
-        markup=False,
-    )
+    say(f"wrote {', '.join(str(p) for p in result.paths)}: {result.count} {what}{extra}")
 
 
 def _format(to: Path, fmt: Format | None) -> Format:

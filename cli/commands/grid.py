@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from luojia_cli.app import command
-from luojia_cli.common import check_grid_cells, console, flag, positive, print_warning, writing
+from luojia_cli.common import check_grid_cells, flag, positive, print_warning, say, writing
 
 if TYPE_CHECKING:
     from luojia_map.grid.dense import DenseGrid
@@ -64,12 +64,9 @@ def grid_command(
     for w in warnings + result.warnings:  # after the work: a failed run prints its error only
         print_warning(w)
     kind = "cloud" if BARE_CLOUD_WARNING in result.warnings else "occupancy"
-    console.print(
+    say(
         f"wrote {result.paths[0]}: {result.count} known cells at {resolution:g} m "
-        f"(from {kind} {src})",
-        highlight=False,
-        soft_wrap=True,
-        markup=False,
+        f"(from {kind} {src})"
     )
     figures = source if source is not None else result.grid
     if figures is not None:
@@ -103,11 +100,8 @@ def _print_exploration(grid: DenseGrid) -> None:
 
     s = exploration_stats(OccupancyGrid.from_dense(grid), float("nan"), float("nan"))
     size = " × ".join(f"{v:.2f}" for v in s["bbox_size_m"])
-    console.print(
+    say(
         f"occupied {s['occupied_cells']}, free {s['free_cells']}; explored volume "
         f"{s['explored_volume_m3']:.2f} m³; site box {size} m = {s['bbox_volume_m3']:.2f} m³ "
-        f"(at the map's {grid.resolution:g} m)",
-        highlight=False,
-        soft_wrap=True,
-        markup=False,
+        f"(at the map's {grid.resolution:g} m)"
     )

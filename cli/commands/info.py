@@ -11,7 +11,7 @@ from rich.console import JustifyMethod
 from rich.table import Table
 
 from luojia_cli.app import command
-from luojia_cli.common import ImuUnits, console, flag, print_warning
+from luojia_cli.common import ImuTopic, ImuUnits, LidarTopic, console, flag, print_warning, say
 
 if TYPE_CHECKING:
     from luojia_map.map_folder import Box, MapFolderSummary
@@ -48,12 +48,8 @@ def info(
         ),
     ],
     as_json: Annotated[bool, flag("json", "Print one JSON object (for scripts).")] = False,
-    lidar_topic: Annotated[
-        str | None, typer.Option("--lidar-topic", help="LiDAR topic (default: found by type).")
-    ] = None,
-    imu_topic: Annotated[
-        str | None, typer.Option("--imu-topic", help="IMU topic (default: found by type).")
-    ] = None,
+    lidar_topic: LidarTopic = None,
+    imu_topic: ImuTopic = None,
     imu_units: Annotated[
         ImuUnits,
         typer.Option(
@@ -96,16 +92,13 @@ def info(
             f"{t.rate_hz:.2f}",
         )
     console.print(table)
-    console.print(
+    say(
         f"LiDAR topic: {data.lidar_topic}  points/scan (median): "
         f"{data.points_per_scan_median:.0f}  per-point times: "
-        f"{'yes' if data.has_point_times else 'no (deskew off)'}",
-        markup=False,
+        f"{'yes' if data.has_point_times else 'no (deskew off)'}"
     )
     units = {"g": "g (scaled by 9.80665)", "mps2": "m/s²", None: "-"}[data.imu_units]
-    console.print(
-        f"IMU topic: {data.imu_topic or 'none'}  acceleration units: {units}", markup=False
-    )
+    say(f"IMU topic: {data.imu_topic or 'none'}  acceleration units: {units}")
     for w in data.warnings:
         print_warning(w)
 
@@ -149,6 +142,6 @@ def _print_map_folder(s: MapFolderSummary) -> None:
         f"plan across it: luojia plan --map {s.path} --start first-pose --goal last-pose",
     ]
     for line in lines:
-        console.print(line, markup=False, highlight=False, soft_wrap=True)
+        say(line)
     for w in s.warnings:
         print_warning(w)

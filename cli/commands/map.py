@@ -8,7 +8,17 @@ from typing import Annotated, Any
 import typer
 
 from luojia_cli.app import command
-from luojia_cli.common import ImuUnits, LiveProgress, console, flag, invocation, print_warning
+from luojia_cli.common import (
+    ImuTopic,
+    ImuUnits,
+    LidarTopic,
+    LiveProgress,
+    console,
+    flag,
+    invocation,
+    print_warning,
+    say,
+)
 
 
 @command(
@@ -45,12 +55,8 @@ def map_command(
         Path | None,
         typer.Option("--config", help="TOML file overriding the defaults (see config.toml)."),
     ] = None,
-    lidar_topic: Annotated[
-        str | None, typer.Option("--lidar-topic", help="LiDAR topic (default: found by type).")
-    ] = None,
-    imu_topic: Annotated[
-        str | None, typer.Option("--imu-topic", help="IMU topic (default: found by type).")
-    ] = None,
+    lidar_topic: LidarTopic = None,
+    imu_topic: ImuTopic = None,
     imu_units: Annotated[
         ImuUnits | None,
         typer.Option(
@@ -97,13 +103,10 @@ def map_command(
             command_line=invocation(),
         )
     rep, odo = result.report, result.report.odometry
-    console.print(
+    say(
         f"{odo.scans} scans in {rep.wall_s:.1f} s ({rep.scans_per_s:.1f} scans/s, "
         f"{rep.realtime_factor:.1f}x real time), {odo.map_points} map points"
-        f"{' [LiDAR-only]' if odo.lidar_only else ''} -> {result.out_dir}",
-        highlight=False,
-        soft_wrap=True,
-        markup=False,
+        f"{' [LiDAR-only]' if odo.lidar_only else ''} -> {result.out_dir}"
     )
     for w in odo.warnings:
         print_warning(w, to=console)

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from luojia_cli.app import command
-from luojia_cli.common import LiveProgress, check_grid_cells, console, flag, parse_xyz, within
+from luojia_cli.common import LiveProgress, check_grid_cells, flag, parse_xyz, say, within
 
 if TYPE_CHECKING:
     import numpy as np
@@ -132,15 +132,12 @@ def plan_command(
         ms = result.planning_ms
         if not result.success:
             raise PlanningError(f"{result.message} (see {out / 'plan.json'})")
-        console.print(
+        say(
             f"planned {result.length_m:.2f} m in {result.duration_s:.2f} s "
             f"(max {result.max_speed:.2f} m/s, {result.max_acc:.2f} m/s², clearance "
             f"{result.min_clearance_m:.2f} m); planning {ms['total']:.0f} ms "
             f"(search {ms['search']:.0f}, optimisation {ms['optimisation']:.0f}, "
-            f"reallocation {ms['reallocation']:.1f}) -> {out}",
-            highlight=False,
-            markup=False,
-            soft_wrap=True,
+            f"reallocation {ms['reallocation']:.1f}) -> {out}"
         )
         return
 
@@ -160,10 +157,7 @@ def plan_command(
         raise Interrupted(f"stopped after {len(rows)} of {pairs} queries; saved in {out}")
     good = [r.planning_ms for r in rows if r.success and r.planning_ms is not None]
     med = f"{float(np.median(good)):.0f} ms" if good else "n/a"
-    console.print(
-        f"{len(good)}/{len(rows)} queries succeeded; median planning {med} -> {out}",
-        highlight=False,
-    )
+    say(f"{len(good)}/{len(rows)} queries succeeded; median planning {med} -> {out}")
 
 
 @dataclass(frozen=True)
@@ -200,12 +194,9 @@ def _usable(end: _End | None, pmap: PlanningMap) -> np.ndarray:
     near = pmap.nearest_free(end.point)
     if near is None:
         return end.point  # the planner's error says the map has no free space
-    console.print(
+    say(
         f"{end.role}: the {end.pose.replace('-', ' ')} ({_xyz(end.point)}) is too close to an "
-        f"obstacle or unknown space; using the nearest free point ({_xyz(near)})",
-        highlight=False,
-        markup=False,
-        soft_wrap=True,
+        f"obstacle or unknown space; using the nearest free point ({_xyz(near)})"
     )
     return near
 

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from luojia_cli.app import command
-from luojia_cli.common import console, flag, writing
+from luojia_cli.common import flag, say, writing
 
 
 @command(
@@ -34,4 +34,4 @@ def report_command(
     with writing(out or map_dir / "report.html"):
         path = write_map_page(map_dir, out, force=force)
     size_mb = path.stat().st_size / 1e6
-    console.print(f"wrote {path} ({size_mb:.1f} MB)", highlight=False, soft_wrap=True, markup=False)
+    say(f"wrote {path} ({size_mb:.1f} MB)")

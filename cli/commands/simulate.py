@@ -10,10 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from luojia_cli.app import command
-from luojia_cli.common import LiveProgress, console, flag, positive
-
-#: The longest flight one command simulates (s): an hour is far beyond a UAV battery.
-MAX_DURATION_S = 3600.0
+from luojia_cli.common import MAX_SIMULATED_S, LiveProgress, flag, positive, say
 
 
 class Scene(str, enum.Enum):
@@ -57,7 +54,7 @@ def simulate_command(
         typer.Option(
             "--duration",
             callback=positive,
-            max=MAX_DURATION_S,
+            max=MAX_SIMULATED_S,
             help="Seconds, including the 2 s at rest.",
         ),
     ] = 30.0,
@@ -87,9 +84,7 @@ def simulate_command(
             progress=progress,
         )
     wall = time.perf_counter() - start
-    console.print(
+    say(
         f"wrote {paths['recording']} ({duration:g} s simulated in {wall:.1f} s), "
-        f"{paths['ground_truth']}, {paths['scene']}",
-        highlight=False,
-        markup=False,
+        f"{paths['ground_truth']}, {paths['scene']}"
     )

@@ -131,8 +131,10 @@ class CliRun:
     def finish(self, timeout: float = 120.0) -> int:
         """Wait for exit and return the exit code; SIGKILL the group on timeout (and fail).
 
-        The child is reaped with ``wait4`` so :attr:`max_rss_mb` is *its* peak resident set,
-        not the largest of every process this test run has started.
+        :attr:`max_rss_mb` is the child's own peak resident set (``VmHWM``), read from
+        ``/proc`` while it runs. Not ``wait4``'s ``ru_maxrss``: Linux records the forked copy
+        of *this* process's memory when the child execs, so that figure is the test runner's
+        size whenever the runner is the larger (1 GB late in a CI run).
         """
         out: list[bytes] = []
         assert self.proc.stdout is not None
@@ -140,8 +142,10 @@ class CliRun:
         reader = threading.Thread(target=lambda: out.append(pipe.read()), daemon=True)
         reader.start()
         deadline = time.monotonic() + timeout
+        peak_kb = 0
         while True:
-            pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
+            peak_kb = max(peak_kb, _peak_rss_kb(self.proc.pid))
+            pid, status = os.waitpid(self.proc.pid, os.WNOHANG)
             if pid:
                 break
             if time.monotonic() > deadline:
@@ -151,7 +155,7 @@ class CliRun:
                 )
             time.sleep(0.05)
         self.proc.returncode = os.waitstatus_to_exitcode(status)
-        self.max_rss_mb = usage.ru_maxrss / 1024.0  # kB on Linux
+        self.max_rss_mb = peak_kb / 1024.0
         reader.join(timeout=10)
         self.stdout = b"".join(out).decode("utf-8", "replace")
         self._reader.join(timeout=5)
@@ -186,6 +190,16 @@ class CliRun:
             self.kill()
         with contextlib.suppress(OSError):
             os.close(self._master)
+
+
+def _peak_rss_kb(pid: int) -> int:
+    """The process's peak resident set in kB (``VmHWM``); 0 once it has exited."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return 0
+    m = re.search(r"^VmHWM:\s+(\d+) kB", status, re.MULTILINE)
+    return int(m.group(1)) if m else 0
 
 
 def run_cli(args: list[str], timeout: float = 300.0, **kw: Any) -> tuple[int, CliRun]:

@@ -1,4 +1,4 @@
-"""Simulated test sites as closed triangle meshes: the paper's lab, a corridor, a cave.
+"""Simulated test sites as closed triangle meshes: the paper's lab, a corridor, a cave, a mine.
 
 Each scene is authored in a "site" frame (floor at z = 0 for the buildings) and then moved
 into the simulator's world frame, whose origin is the IMU's first pose (level, yaw 0). The
@@ -20,8 +20,11 @@ import numpy as np
 import open3d as o3d
 
 from luojia_map.errors import InputError
+from luojia_map.sim.mine import mine_layout, mine_parts_spec
 
-SCENES = ("lab", "corridor", "cave")
+SCENES = ("lab", "corridor", "cave", "mine")
+#: Scenes whose geometry is drawn from the flight's seed (the others are fixed sites).
+SEEDED_SCENES = ("mine",)
 
 #: Lab dimensions from the LUOJIA Explorer paper's test site (metres).
 LAB_SIZE = (6.28, 4.74, 3.0)
@@ -218,6 +221,8 @@ def cave_centreline(s: np.ndarray, order: int = 2) -> list[np.ndarray]:
 
 
 CAVE_START_S = 4.5
+#: The mine flight keeps this height above the floor (m), with a small weave.
+MINE_FLIGHT_HEIGHT = 1.5
 
 
 def _cave_start() -> tuple[np.ndarray, float]:
@@ -318,21 +323,47 @@ def _cave_parts() -> list[_Part]:
     return [_Part(mesh, 0.45, shell=True)]
 
 
-def start_pose(name: str) -> tuple[np.ndarray, float]:
-    """The first IMU pose of every flight in scene ``name``: site position and yaw."""
+def _mine_parts(seed: int) -> list[_Part]:
+    parts = []
+    for kind, geo, albedo, shell in mine_parts_spec(mine_layout(seed)):
+        if kind == "box":
+            mesh = _box(geo[:3], geo[3:], cell=1.0)
+        else:
+            x, y, r, z0, z1 = geo
+            mesh = _cylinder(x, y, r, z0, z1)
+        parts.append(_Part(mesh, albedo, shell=shell))
+    return parts
+
+
+def start_pose(name: str, seed: int = 0) -> tuple[np.ndarray, float]:
+    """The first IMU pose of every flight in scene ``name``: site position and yaw.
+
+    ``seed`` matters only for the seeded scenes (:data:`SEEDED_SCENES`).
+    """
     if name == "lab":
         return LAB_START
     if name == "corridor":
         return CORRIDOR_START
     if name == "cave":
         return _cave_start()
+    if name == "mine":
+        layout = mine_layout(seed)
+        return np.array([layout.start_x, 0.0, MINE_FLIGHT_HEIGHT]), 0.0
     raise InputError(f"unknown scene {name!r}; choose one of {', '.join(SCENES)}")
 
 
-def get_scene(name: str) -> Scene:
-    """Build scene ``name`` (one of :data:`SCENES`) in the world frame of its flights."""
-    builders = {"lab": _lab_parts, "corridor": _corridor_parts, "cave": _cave_parts}
+def get_scene(name: str, seed: int = 0) -> Scene:
+    """Build scene ``name`` (one of :data:`SCENES`) in the world frame of its flights.
+
+    The mine's sizes and features are drawn from ``seed``; the other sites ignore it.
+    """
+    builders = {
+        "lab": _lab_parts,
+        "corridor": _corridor_parts,
+        "cave": _cave_parts,
+        "mine": lambda: _mine_parts(seed),
+    }
     if name not in builders:
         raise InputError(f"unknown scene {name!r}; choose one of {', '.join(SCENES)}")
-    xyz, yaw = start_pose(name)
+    xyz, yaw = start_pose(name, seed)
     return _assemble(name, builders[name](), xyz, yaw)

@@ -335,8 +335,8 @@ def simulate(
     if opt.epoch != round(opt.epoch):
         raise InputError("SimOptions.epoch must be a whole number of seconds")
     return Simulation(
-        scene=get_scene(scene),
-        flight=Flight(scene, profile, rest=opt.rest),
+        scene=get_scene(scene, seed),
+        flight=Flight(scene, profile, rest=opt.rest, seed=seed),
         duration=float(duration),
         seed=int(seed),
         options=opt,

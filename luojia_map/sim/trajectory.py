@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from luojia_map.errors import InputError
-from luojia_map.sim.scenes import CAVE_START_S, cave_centreline, start_pose
+from luojia_map.sim.mine import mine_layout
+from luojia_map.sim.scenes import CAVE_START_S, MINE_FLIGHT_HEIGHT, cave_centreline, start_pose
 
 PROFILES = ("gentle", "aggressive")
 
@@ -128,14 +129,17 @@ def euler_zyx_body_rate(
 class Flight:
     """A trajectory: path + attitude in the site frame, expressed in the first pose's frame."""
 
-    def __init__(self, scene: str, profile: str, rest: float = 2.0, ramp: float = 2.0):
+    def __init__(
+        self, scene: str, profile: str, rest: float = 2.0, ramp: float = 2.0, seed: int = 0
+    ):
         if profile not in PROFILES:
             raise InputError(f"unknown profile {profile!r}; choose one of {', '.join(PROFILES)}")
         self.scene = scene
         self.profile = profile
         self.warp = TimeWarp(rest, ramp)
+        self.seed = seed
         self._build(scene, profile)
-        start_xyz, start_yaw = start_pose(scene)
+        start_xyz, start_yaw = start_pose(scene, seed)
         P0 = self._path(np.zeros(1), order=0)[0]
         E0 = self._euler(np.zeros(1), order=0)[0]
         if not np.allclose(P0[0], start_xyz, atol=1e-9) or not np.allclose(
@@ -200,6 +204,24 @@ class Flight:
                 yaw = Sines((0.2,), (0.3,), (0.0,))
                 roll = Sines((0.04,), (0.6,), (0.0,))
                 pitch = Sines((0.04,), (0.8,), (0.0,))
+        elif scene == "mine":
+            # Laps around the ring of galleries at a steady speed, weaving a little, looking
+            # ahead along the path (yaw = the path's heading plus a wobble).
+            self.ring = mine_layout(self.seed)
+            if aggressive:
+                self.speed = 3.0
+                self.off_y = Sines((0.4, 0.1), (0.7, 1.9), (0.0, 0.0))
+                self.off_z = Sines((0.3,), (0.9,), (0.0,), const=MINE_FLIGHT_HEIGHT)
+                yaw = Sines((0.6, 0.2), (1.3, 2.9), (0.0, 0.0))
+                roll = Sines((0.12,), (1.7,), (0.0,))
+                pitch = Sines((0.12,), (2.1,), (0.0,))
+            else:
+                self.speed = 2.0
+                self.off_y = Sines((0.25,), (0.3,), (0.0,))
+                self.off_z = Sines((0.2,), (0.4,), (0.0,), const=MINE_FLIGHT_HEIGHT)
+                yaw = Sines((0.15,), (0.35,), (0.0,))
+                roll = Sines((0.04,), (0.6,), (0.0,))
+                pitch = Sines((0.04,), (0.8,), (0.0,))
         else:
             start_pose(scene)  # raises the unknown-scene error
             raise AssertionError(scene)
@@ -221,12 +243,44 @@ class Flight:
                 for i, g in enumerate(f(u, order)):
                     P[i][:, axis] += g
             return P
+        if self.scene == "mine":
+            return self._ring_path(u, order)
         parts = [f(u, order) for f in (self.px, self.py, self.pz)]
         return [np.stack([p[i] for p in parts], axis=-1) for i in range(order + 1)]
+
+    def _ring_path(self, u: np.ndarray, order: int) -> list[np.ndarray]:
+        """The mine's centreline C(s), s = s₀ + v·u, offset by w(u) along the left normal N.
+
+        With T, N the unit tangent and normal, dT/du = κvN and dN/du = −κvT, so
+        P' = vT + w'N − wκvT and P'' = v²κN + w''N − 2w'κvT − wκ'v²T − wκ²v²N.
+        """
+        v = self.speed
+        f = self.ring.frame(self.ring.start_s + v * u)
+        T = np.stack([np.cos(f.theta), np.sin(f.theta)], -1)
+        N = np.stack([-T[:, 1], T[:, 0]], -1)
+        w = self.off_y(u, order)
+        z = self.off_z(u, order)
+        k, dk = f.kappa[:, None], f.dkappa[:, None]
+        xy = [f.xy + w[0][:, None] * N]
+        if order >= 1:
+            w0, w1 = w[0][:, None], w[1][:, None]
+            xy.append(v * T + w1 * N - w0 * k * v * T)
+        if order >= 2:
+            w2 = w[2][:, None]
+            xy.append(
+                v * v * k * N + w2 * N - 2 * w1 * k * v * T - w0 * dk * v * v * T
+                - w0 * k * k * v * v * N
+            )  # fmt: skip
+        return [np.column_stack([xy[i], z[i]]) for i in range(order + 1)]
 
     def _euler(self, u: np.ndarray, order: int = 1) -> list[np.ndarray]:
         """Site-frame [(roll, pitch, yaw)(u), their u-derivatives] up to ``order`` (≤ 1)."""
         r, p, y = (f(u, order) for f in (self.roll, self.pitch, self.yaw))
+        if self.scene == "mine":
+            f = self.ring.frame(self.ring.start_s + self.speed * u)
+            y[0] = y[0] + f.theta
+            if order >= 1:
+                y[1] = y[1] + f.kappa * self.speed
         if self.scene == "cave":
             # heading along the tunnel axis: ψ = atan2(c'_y, c'_x) at s(u)
             s = self.s_of_u(u, order)

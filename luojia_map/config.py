@@ -47,9 +47,12 @@ class ImuConfig:
 
     units: str = "auto"  # "auto" | "g" | "mps2", passed to the reader
     gyro_noise: float = 0.01  # rad/s/√Hz, white gyro noise density
-    accel_noise: float = 0.1  # m/s²/√Hz, white accelerometer noise density
+    accel_noise: float = 0.02  # m/s²/√Hz, white accelerometer noise density: FAST-LIO2's
+    # mid360 acc_cov = 0.1 applied per 200 Hz step is 0.022 as a density (0.1 was 4.5x that,
+    # which let the velocity wander and ruined the dead reckoning of plain galleries)
     gyro_bias_walk: float = 1e-4  # rad/s²/√Hz
-    accel_bias_walk: float = 1e-3  # m/s³/√Hz
+    accel_bias_walk: float = 1e-4  # m/s³/√Hz: FAST-LIO2's b_acc_cov = 1e-4 per step is 7e-4;
+    # a tenth of a mg over a minute keeps the bias learnt at the junctions through a gallery
     init_time: float = 2.0  # s of rest at the start used for gravity and biases (paper: 2 s)
     fallback_init_time: float = 0.1  # s used when the start is not at rest (FAST-LIO2: ~0.1 s)
     rest_gyro_std: float = 0.05  # rad/s; above this per-axis std the start is "not at rest"
@@ -88,7 +91,9 @@ class EstimatorConfig:
     meas_cov: float = 0.001  # m², point-to-plane residual variance (LASER_POINT_COV)
     num_neighbors: int = 5  # NUM_MATCH_POINTS
     max_neighbor_dist2: float = 5.0  # m²; the k-th neighbour must be nearer than this
-    min_spread: float = 0.0  # λ_mid/λ_max of the neighbours' scatter below this: collinear, reject
+    min_spread: float = 0.1  # λ_mid/λ_max of the neighbours' scatter below this: collinear, reject
+    # (5 map points along an edge fit any plane through it; such "planes" at wall-roof edges
+    # gave normals along a gallery's axis that pulled the pose there)
     plane_threshold: float = 0.05  # m; all neighbours within this of the plane (FAST-LIO2: 0.1;
     # with averaged map points 0.05 rejects more planes that straddle an edge)
     s_test: float = 0.9  # keep a point when 1 − 0.9|r|/√range > s_test (FAST-LIO2)
@@ -104,7 +109,8 @@ class EstimatorConfig:
     init_vel_std_moving: float = 1.0  # m/s when the start is not at rest: the velocity is
     # unknown, of the order of an indoor flight's speed
     init_gyro_bias_std: float = 0.01  # rad/s
-    init_accel_bias_std: float = 0.05  # m/s²
+    init_accel_bias_std: float = 0.05  # m/s²; at rest the horizontal bias and a tilt of
+    # gravity read the same: both get this std, perfectly correlated (lio.predictor)
     init_gravity_std: float = 0.003  # m/s²
     reset_pos_std: float = 1.0  # m; added in quadrature to the position std at a discontinuity
     reset_vel_std: float = 0.5  # m/s; ... to the velocity std (the velocity itself is kept)
@@ -112,10 +118,28 @@ class EstimatorConfig:
     time_jump: float = 1.0  # s; a scan ending more than this after the previous one is
     # counted as a time jump (a warning: ten scans missing at 10 Hz; imu.max_gap decides
     # how the stretch is bridged)
-    degenerate_eig: float = 0.01  # a scan is "degenerate" when λmin(HₚᵀHₚ)/N is below this
-    degeneracy_guard: bool = True  # withhold the LiDAR's information along world directions
-    # whose eigenvalue of the position block of HᵀH, per residual, is below degenerate_eig:
-    # position and velocity along them stay the IMU's prediction (ICRA 2016 solution remap)
+    degenerate_eig: float = 0.01  # λmin(HₚᵀHₚ)/N below this counts a scan as geometrically
+    # degenerate in report.json (degeneracy.degenerate_scans); a statistic, not the guard
+    degeneracy_guard: bool = True  # take out of the update what the scan cannot see: along a
+    # direction u whose information is mostly plane-fit noise (normals that only graze u), the
+    # grazing rows lose their component along u and the rows that really face u (a far end
+    # wall) keep a weight that grows with how many there are (lio.matching)
+    alignment_min: float = 0.3  # |n·u| at which a plane faces direction u (sin 17.5°): a plain
+    # wall's fitted normal leans a few degrees at random, which is noise along its own plane
+    axis_points: float = 10.0  # aligned points' worth of information (Σ w (n·u)²) a weak
+    # direction needs to be trusted at all; weight 1 − axis_points/A above (300 points: 0.97)
+    weak_points: float = 100.0  # below this much aligned information a direction is weak: the
+    # grazing planes' components along it are dropped (their noise would outweigh it)
+    carried_std: float = 0.05  # m; a weak direction the scan alone fixes to worse than this
+    # was carried by the IMU (report.json degeneracy.stretches)
+    map_floor_pos: float = 0.01  # m; in a scan with an unseen direction, its information is
+    map_floor_rot: float = 0.001  # rad; capped at the map's own precision, (J⁻¹ + Σ)⁻¹: the
+    # thousands of wall residuals are not independent, and the direction of the unseen axis
+    # is itself only known to a few mrad, through which they would leak into it
+    gate_sigma: float = 3.0  # a residual within this many predicted standard deviations
+    # (√(nᵀPn), position covariance along the normal) is kept even where the s-test would
+    # drop it: after a stretch the far walls must pull the pose back by its true error
+    stretch_merge: float = 1.0  # s; a direction seen for less than this does not end a stretch
 
 
 @dataclass
@@ -127,6 +151,11 @@ class MapSectionConfig:
     # the observation nearest the voxel centre (FAST-LIO2). "mean" averages range noise away.
     mean_cap: int = 100  # observations after which the mean becomes an exponential average
     window_side: float = 200.0  # m; cube around the sensor that is searched (cube_len)
+    carried_insert_range: float = 15.0  # m; while the IMU carries a direction and the pose is
+    # unsure along it by more than half a voxel, scan points farther than this along it that
+    # have a map point within 3 standard deviations are not added: a far wall glimpsed at
+    # the drifted pose would become a second copy of the wall the map already holds, which the
+    # next scans would lock onto (new structure, a first visit, still goes in)
 
 
 #: Keys earlier versions wrote into every ``config.toml`` and that no longer do anything (the
@@ -233,6 +262,7 @@ class MapConfig:
             "preprocess.max_range": self.preprocess.max_range,
             "map.voxel": self.map.voxel,
             "map.window_side": self.map.window_side,
+            "map.carried_insert_range": self.map.carried_insert_range,
             "estimator.meas_cov": self.estimator.meas_cov,
             "estimator.max_iterations": self.estimator.max_iterations,
             "imu.init_time": self.imu.init_time,
@@ -249,7 +279,22 @@ class MapConfig:
             "imu.max_scan_lag": self.imu.max_scan_lag,
             "imu.min_init_samples": self.imu.min_init_samples,
             "occupancy.queue_depth": self.occupancy.queue_depth,
+            "estimator.stretch_merge": self.estimator.stretch_merge,
+            "estimator.carried_std": self.estimator.carried_std,
         }
+        non_negative = {
+            "estimator.axis_points": self.estimator.axis_points,
+            "estimator.weak_points": self.estimator.weak_points,
+            "estimator.map_floor_pos": self.estimator.map_floor_pos,
+            "estimator.map_floor_rot": self.estimator.map_floor_rot,
+            "estimator.gate_sigma": self.estimator.gate_sigma,
+        }
+        for key, v in non_negative.items():
+            if not v >= 0:
+                raise ConfigError(f"config key {key!r} must be >= 0")
+        if not 0 < self.estimator.alignment_min < 1:
+            raise ConfigError("config key 'estimator.alignment_min' must be in (0, 1)")
+
         if not 3 <= self.estimator.num_neighbors <= 32:  # a plane needs 3; the k-NN core ≤ 32
             raise ConfigError("config key 'estimator.num_neighbors' must be in 3..32")
         if not (self.imu.no_imu_after >= 0 and self.imu.gravity_tolerance >= 0):

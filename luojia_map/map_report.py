@@ -16,6 +16,7 @@ import numpy as np
 
 from luojia_map.lio.init import InitResult
 from luojia_map.lio.state import NavState
+from luojia_map.lio.stretches import Stretch
 
 
 @dataclass(frozen=True)
@@ -69,10 +70,17 @@ class DegeneracyReport:
     min_eig_pos_per_point: EigSummary | None
     degenerate_scans: int
     degenerate_axis_world: list[float] | None
+    carried_scans: int = 0  # scans that left a direction to the IMU (the guard's verdict)
+    stretches: tuple[Stretch, ...] = ()  # runs of them (lio.stretches)
 
     @classmethod
     def summarise(
-        cls, eigs: list[tuple[float, float]], threshold: float, axis: list[float] | None
+        cls,
+        eigs: list[tuple[float, float]],
+        threshold: float,
+        axis: list[float] | None,
+        stretches: list[Stretch],
+        carried_scans: int,
     ) -> DegeneracyReport:
         """From each scan's (λmin(HᵀH), λmin of the position block per residual)."""
         arr = np.asarray(eigs, dtype=float).reshape(-1, 2)
@@ -86,6 +94,8 @@ class DegeneracyReport:
             degenerate_axis_world=(
                 [round(float(c), 4) for c in axis] if axis is not None and degenerate else None
             ),
+            carried_scans=carried_scans,
+            stretches=tuple(stretches),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -96,6 +106,8 @@ class DegeneracyReport:
         out["degenerate_scans"] = self.degenerate_scans
         if self.degenerate_axis_world is not None:
             out["degenerate_axis_world"] = self.degenerate_axis_world
+        out["carried_scans"] = self.carried_scans
+        out["stretches"] = [s.to_dict() for s in self.stretches]
         return out
 
 

@@ -264,7 +264,11 @@ def run_odometry(
         init=InitReport(imu_units=source.imu_units, result=odo.init),
         timings_ms=stage_timings(STAGES, log.per_scan_ms),
         degeneracy=DegeneracyReport.summarise(
-            log.eigs, cfg.estimator.degenerate_eig, odo.diagnostics.degenerate_axis
+            log.eigs,
+            cfg.estimator.degenerate_eig,
+            odo.diagnostics.degenerate_axis,
+            odo.finish_stretches(),
+            odo.stretches.carried_scans,
         ),
         lidar_only=odo.lidar_only,
         kernels="compiled",  # the only kernels there are (luojia_map.native)

@@ -476,13 +476,70 @@ py::tuple fit_planes(const Arr& nbrs, const Arr& d2, double max_nn_dist2, double
     return py::make_tuple(I, Nn, Dd, Dv);
 }
 
-// The point-to-plane normal equations of one iteration: residual r = n·(R p + t) + d, kept by
-// FAST-LIO2's s-test 1 − 0.9|r|/√range > s_test; H row [p × Rᵀn, n] (right perturbation
-// R·Exp(δθ)); weights = prior (may be empty) × Cauchy(r / robust) when robust > 0.
-// Returns HᵀWH (6×6), HᵀWr (6), the number of residuals and Σ 1/(1 + (r/c)²).
+// Eigen-decomposition of a symmetric 3×3 (upper triangle c = [xx, xy, xz, yy, yz, zz]) by
+// cyclic Jacobi rotations: eigenvalues ascending in lam, unit eigenvectors as the rows of V.
+void eigh3(const double c[6], double lam[3], double V[9]) {
+    double A[3][3] = {{c[0], c[1], c[2]}, {c[1], c[3], c[4]}, {c[2], c[4], c[5]}};
+    double E[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    for (int sweep = 0; sweep < 30; ++sweep) {
+        const double off = A[0][1] * A[0][1] + A[0][2] * A[0][2] + A[1][2] * A[1][2];
+        const double diag = A[0][0] * A[0][0] + A[1][1] * A[1][1] + A[2][2] * A[2][2];
+        if (off <= 1e-30 * diag || off == 0.0) break;
+        for (int p = 0; p < 2; ++p) {
+            for (int q = p + 1; q < 3; ++q) {
+                if (A[p][q] == 0.0) continue;
+                const double theta = 0.5 * (A[q][q] - A[p][p]) / A[p][q];
+                const double t =
+                    (theta >= 0 ? 1.0 : -1.0) / (std::abs(theta) + std::sqrt(theta * theta + 1.0));
+                const double cs = 1.0 / std::sqrt(t * t + 1.0), sn = t * cs;
+                for (int k = 0; k < 3; ++k) {  // A ← Jᵀ A J
+                    const double akp = A[k][p], akq = A[k][q];
+                    A[k][p] = cs * akp - sn * akq;
+                    A[k][q] = sn * akp + cs * akq;
+                }
+                for (int k = 0; k < 3; ++k) {
+                    const double apk = A[p][k], aqk = A[q][k];
+                    A[p][k] = cs * apk - sn * aqk;
+                    A[q][k] = sn * apk + cs * aqk;
+                }
+                for (int k = 0; k < 3; ++k) {  // E ← E J (columns are eigenvectors)
+                    const double ekp = E[k][p], ekq = E[k][q];
+                    E[k][p] = cs * ekp - sn * ekq;
+                    E[k][q] = sn * ekp + cs * ekq;
+                }
+            }
+        }
+    }
+    int order[3] = {0, 1, 2};
+    std::sort(order, order + 3, [&](int a, int b) { return A[a][a] < A[b][b]; });
+    for (int i = 0; i < 3; ++i) {
+        lam[i] = A[order[i]][order[i]];
+        for (int k = 0; k < 3; ++k) V[3 * i + k] = E[k][order[i]];
+    }
+}
+
+// The point-to-plane normal equations of one iteration, with what the scan cannot see taken
+// out (see lio.matching for the derivation). Residual r = n·(R p + t) + d. A residual is kept
+// by FAST-LIO2's s-test 1 − 0.9|r|/√range > s_test, or, with a position covariance P (3×3,
+// may be empty), when |r| < gate·σ with σ² = nᵀPn: after a stretch the IMU carried, far walls
+// must be able to pull the pose back by more than the s-test allows. H row [p × Rᵀn, n]
+// (right perturbation R·Exp(δθ)); weights = prior (may be empty) × Cauchy(r / c) when
+// robust > 0, c = max(robust, σ).
+//
+// With align_min > 0, the information of the position block, C = Σ w n nᵀ, is split along its
+// eigenvectors u: A(u) = Σ w (n·u)² over the rows whose normal leans at least align_min along
+// u (|n·u| ≥ align_min) is what the scan sees along u; the rest, from normals that only graze
+// u, is plane-fit noise. Where the noise is the larger part, or A(u) is below weak_points (the
+// axis of a plain gallery), the grazing rows lose their component along u ("noisy": what is
+// left of it is the noise of a few thousand normals). The leaning rows of every direction
+// keep the weight max(0, 1 − axis_points / A(u)): a few hundred points on a far wall count, a
+// handful do not (a room's walls, thousands, keep 99 %). Returns HᵀWH (6×6), HᵀWr (6), the
+// number of residuals, Σ 1/(1 + (r/c)²), the eigenvectors (rows, ascending), C's eigenvalues,
+// A(u), the trust of each direction and whether it was noisy (1) or not (0).
 py::tuple accumulate(const Arr& pts, const Arr& normals, const Arr& offsets, const Arr& sqrt_range,
                      const Arr& prior, const Arr& R, const Arr& t, double s_test, double robust,
-                     double inlier_c) {
+                     double inlier_c, const Arr& pos_cov, double gate, double align_min,
+                     double axis_points, double weak_points) {
     const py::ssize_t g = offsets.size();
     const double* X = data_of(pts, g, 3, "pts");
     const double* Nn = data_of(normals, g, 3, "normals");
@@ -491,41 +548,103 @@ py::tuple accumulate(const Arr& pts, const Arr& normals, const Arr& offsets, con
     const double* W = prior.size() ? data_of(prior, g, 1, "prior") : nullptr;
     const double* Rm = data_of(R, 3, 3, "R");
     const double* tv = data_of(t, 1, 3, "t");
+    const double* Pc = pos_cov.size() ? data_of(pos_cov, 3, 3, "pos_cov") : nullptr;
     double hth[36] = {0.0};
     double htz[6] = {0.0};
+    double lam[3] = {0.0, 0.0, 0.0}, V[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    double aligned[3] = {0.0, 0.0, 0.0}, trust[3] = {1.0, 1.0, 1.0};
+    bool noisy[3] = {false, false, false};
     int64_t count = 0;
     double inliers = 0.0;
     {
         py::gil_scoped_release nogil;
+        // Pass 1: the residuals kept and their weights; the position block's information.
+        std::vector<py::ssize_t> rows;
+        std::vector<double> res, wts;
+        rows.reserve(g), res.reserve(g), wts.reserve(g);
+        double C[6] = {0.0};
         for (py::ssize_t i = 0; i < g; ++i) {
             const Vec3 p = {X[3 * i], X[3 * i + 1], X[3 * i + 2]};
             const Vec3 n = {Nn[3 * i], Nn[3 * i + 1], Nn[3 * i + 2]};
             const Vec3 q = matvec(Rm, p);
             const double r =
                 n.x * (q.x + tv[0]) + n.y * (q.y + tv[1]) + n.z * (q.z + tv[2]) + Dd[i];
-            if (!(1.0 - 0.9 * std::abs(r) / S[i] > s_test)) continue;
+            double sigma = 0.0;
+            if (Pc) {
+                const Vec3 pn = matvec(Pc, n);
+                sigma = std::sqrt(std::max(0.0, n.x * pn.x + n.y * pn.y + n.z * pn.z));
+            }
+            const bool s_ok = 1.0 - 0.9 * std::abs(r) / S[i] > s_test;
+            if (!(s_ok || std::abs(r) < gate * sigma)) continue;
+            double w = W ? W[i] : 1.0;
+            if (robust > 0.0) {
+                const double c = std::max(robust, sigma);
+                w *= 1.0 / (1.0 + (r / c) * (r / c));
+            }
+            rows.push_back(i), res.push_back(r), wts.push_back(w);
+            C[0] += w * n.x * n.x, C[1] += w * n.x * n.y, C[2] += w * n.x * n.z;
+            C[3] += w * n.y * n.y, C[4] += w * n.y * n.z, C[5] += w * n.z * n.z;
+            inliers += 1.0 / (1.0 + (r / inlier_c) * (r / inlier_c));
+        }
+        count = int64_t(rows.size());
+        // Pass 2: what each eigen-direction of C really sees.
+        if (align_min > 0.0 && count) {
+            eigh3(C, lam, V);
+            for (size_t j = 0; j < rows.size(); ++j) {
+                const double* n = Nn + 3 * rows[j];
+                for (int k = 0; k < 3; ++k) {
+                    const double a = n[0] * V[3 * k] + n[1] * V[3 * k + 1] + n[2] * V[3 * k + 2];
+                    if (std::abs(a) >= align_min) aligned[k] += wts[j] * a * a;
+                }
+            }
+            for (int k = 0; k < 3; ++k) {
+                noisy[k] = aligned[k] < std::max(lam[k] - aligned[k], weak_points);
+                trust[k] = aligned[k] > axis_points ? 1.0 - axis_points / aligned[k] : 0.0;
+            }
+        }
+        // Pass 3: the normal equations.
+        for (size_t j = 0; j < rows.size(); ++j) {
+            const py::ssize_t i = rows[j];
+            const Vec3 p = {X[3 * i], X[3 * i + 1], X[3 * i + 2]};
+            const Vec3 n = {Nn[3 * i], Nn[3 * i + 1], Nn[3 * i + 2]};
+            Vec3 m = n;  // the normal as the position Jacobian sees it
+            double w = wts[j];
+            for (int k = 0; k < 3 && align_min > 0.0; ++k) {
+                const double* u = V + 3 * k;
+                const double a = n.x * u[0] + n.y * u[1] + n.z * u[2];
+                if (std::abs(a) >= align_min) {
+                    w *= trust[k];
+                } else if (noisy[k]) {
+                    const double b = m.x * u[0] + m.y * u[1] + m.z * u[2];
+                    m = {m.x - b * u[0], m.y - b * u[1], m.z - b * u[2]};
+                }
+            }
+            if (w == 0.0) continue;
             const Vec3 rtn = {Rm[0] * n.x + Rm[3] * n.y + Rm[6] * n.z,
                               Rm[1] * n.x + Rm[4] * n.y + Rm[7] * n.z,
                               Rm[2] * n.x + Rm[5] * n.y + Rm[8] * n.z};
             const Vec3 a = cross(p, rtn);
-            const double h[6] = {a.x, a.y, a.z, n.x, n.y, n.z};
-            double w = W ? W[i] : 1.0;
-            if (robust > 0.0) w *= 1.0 / (1.0 + (r / robust) * (r / robust));
+            const double h[6] = {a.x, a.y, a.z, m.x, m.y, m.z};
+            const double r = res[j];
             for (int u = 0; u < 6; ++u) {
                 const double wh = w * h[u];
                 for (int v = u; v < 6; ++v) hth[6 * u + v] += wh * h[v];
                 htz[u] += wh * r;
             }
-            inliers += 1.0 / (1.0 + (r / inlier_c) * (r / inlier_c));
-            ++count;
         }
         for (int u = 0; u < 6; ++u)
             for (int v = 0; v < u; ++v) hth[6 * u + v] = hth[6 * v + u];
     }
-    py::array_t<double> H({py::ssize_t(6), py::ssize_t(6)}), z(6);
+    py::array_t<double> H({py::ssize_t(6), py::ssize_t(6)}), z(6), dirs({py::ssize_t(3), py::ssize_t(3)}),
+        eig(3), seen(3), tr(3), nz(3);
     std::copy(hth, hth + 36, H.mutable_data());
     std::copy(htz, htz + 6, z.mutable_data());
-    return py::make_tuple(H, z, count, inliers);
+    std::copy(V, V + 9, dirs.mutable_data());
+    std::copy(lam, lam + 3, eig.mutable_data());
+    std::copy(aligned, aligned + 3, seen.mutable_data());
+    std::copy(trust, trust + 3, tr.mutable_data());
+    for (int k = 0; k < 3; ++k) nz.mutable_data()[k] = noisy[k] ? 1.0 : 0.0;
+    return py::make_tuple(H, z, count, inliers, dirs, eig, seen, tr, nz);
 }
 
 // The points a scan registers (scan.preprocess): finite, 0 < r² in [blind², max_range²] (r²

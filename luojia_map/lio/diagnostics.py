@@ -12,6 +12,7 @@ import numpy as np
 from luojia_map.config import MapConfig
 from luojia_map.lio.imu_buffer import ImuGaps
 from luojia_map.lio.predictor import Mode
+from luojia_map.lio.stretches import Stretch
 
 #: The warning of each simply counted problem, in the order they are reported.
 _COUNTED = {
@@ -21,8 +22,6 @@ _COUNTED = {
     "imu_out_of_order": "{n} IMU samples out of order or duplicated, dropped",
     "imu_non_finite": "{n} IMU samples with NaN/inf, dropped",
     "no_effective_points": "{n} scans without enough plane matches: IMU-only pose",
-    "degenerate_scans": "{n} scans were geometrically degenerate{axis} (the {prior} carried "
-    "the weak directions)",
 }
 
 _PRIOR = {Mode.LIDAR_INERTIAL: "IMU", Mode.LIDAR_ONLY: "constant-velocity prior"}
@@ -100,21 +99,16 @@ class Diagnostics:
         u = u if u[np.argmax(np.abs(u))] > 0 else -u
         return [float(v) for v in u]
 
-    def warnings(self, mode: Mode) -> list[str]:
+    def warnings(self, mode: Mode, stretches: list[Stretch]) -> list[str]:
         """Human-readable warnings (one per kind of problem, with counts); ``mode`` names
-        what carried the degenerate directions."""
+        what carried the directions the LiDAR could not see during ``stretches``."""
         msgs = list(self._notes)
         c = self._counts
         for key, fmt in _COUNTED.items():
             if c.get(key):
-                msgs.append(
-                    fmt.format(
-                        n=c[key],
-                        time_jump=self._time_jump,
-                        axis=self._axis_text(),
-                        prior=_PRIOR[mode],
-                    )
-                )
+                msgs.append(fmt.format(n=c[key], time_jump=self._time_jump))
+        if stretches:
+            msgs.append(_stretch_warning(stretches, _PRIOR[mode]))
         if c.get("discontinuities"):
             held = c.get("discontinuities_held", 0)
             msgs.append(
@@ -131,10 +125,17 @@ class Diagnostics:
             )
         return msgs
 
-    def _axis_text(self) -> str:
-        u = self.degenerate_axis
-        if u is None:
-            return ""
-        return ", mostly along [{:.2f}, {:.2f}, {:.2f}] in the world frame".format(
-            *(np.round(u, 2) + 0.0)  # + 0.0: no "-0.00"
-        )
+
+def _stretch_warning(stretches: list[Stretch], prior: str) -> str:
+    """One line on the stretches: how long in all, the longest, and how unsure it ended."""
+    total = sum(s.t_end - s.t_start for s in stretches)
+    longest = max(stretches, key=lambda s: s.t_end - s.t_start)
+    u = np.round(np.asarray(longest.direction), 2) + 0.0  # + 0.0: no "-0.00"
+    return (
+        f"the LiDAR could not fix the position along one direction for {total:.1f} s in "
+        f"{len(stretches)} stretch{'es' if len(stretches) > 1 else ''} (a plain gallery or "
+        f"corridor; the {prior} carried it): the longest, {longest.t_end - longest.t_start:.1f} s "
+        f"over {longest.length_m:.0f} m along [{u[0]:.2f}, {u[1]:.2f}, {u[2]:.2f}], ended "
+        f"with a standard deviation of {longest.std_m:.2f} m along it "
+        "(report.json degeneracy.stretches)"
+    )

@@ -15,10 +15,10 @@ import numpy as np
 from luojia_map.config import MapConfig
 from luojia_map.lio.ieskf import UpdateResult, iterated_update
 from luojia_map.lio.imu_buffer import ImuGaps
-from luojia_map.lio.matching import PointToPlane
+from luojia_map.lio.matching import Guard, PointToPlane, Visibility
 from luojia_map.lio.predictor import Predictor
 from luojia_map.lio.scan import undistort
-from luojia_map.lio.state import NavState
+from luojia_map.lio.state import POS, NavState
 from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample
 
 
@@ -47,9 +47,10 @@ class Estimate:
 class Conditioning:
     """How firmly a scan's plane matches fix the pose (from HᵀH of the final iteration)."""
 
-    min_eig: float  # λmin of the 6×6 HᵀH
-    min_eig_pos: float  # λmin of its translation block, per residual (scale-free)
-    weakest: np.ndarray  # world direction of that smallest eigenvalue (H's columns are normals)
+    min_eig: float  # λmin of the 6×6 HᵀH the update used
+    min_eig_pos: float  # λmin of the plane normals' information Σ w nnᵀ, per residual
+    weakest: np.ndarray  # world direction of that smallest eigenvalue
+    visibility: Visibility  # what the scan saw along each direction
 
 
 @dataclass
@@ -64,21 +65,22 @@ class Fit:
     gaps: ImuGaps | None  # IMU intervals the prediction bridged at constant velocity
     resume: float | None  # the pose was held from this time (a discontinuity), or None
     res: UpdateResult | None = None  # the LiDAR update, None when there was none
+    visibility: Visibility | None = None  # of the update's last linearisation
     iterations: int = 0
     n_res: int = 0
     score: float = 0.0  # robust inlier count of the final match: higher fits better
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     def conditioning(self) -> Conditioning | None:
-        """λmin of the update's information matrix (None without an update)."""
-        if self.res is None:
+        """How well the update's planes fixed the pose (None without an update)."""
+        if self.res is None or self.visibility is None:
             return None
-        raw = self.res.info.get("raw_hth", self.res.hth)
-        lam_p, V_p = np.linalg.eigh(raw[3:, 3:])
+        vis = self.visibility
         return Conditioning(
-            min_eig=float(np.linalg.eigvalsh(raw)[0]),
-            min_eig_pos=float(lam_p[0] / max(self.n_res, 1)),
-            weakest=V_p[:, 0],
+            min_eig=float(np.linalg.eigvalsh(self.res.hth)[0]),
+            min_eig_pos=float(vis.information[0] / max(self.n_res, 1)),
+            weakest=vis.directions[0].copy(),
+            visibility=vis,
         )
 
 
@@ -98,6 +100,8 @@ class ScanFitter:
         self._map = local_map
         self._R_LI = np.asarray(cfg.imu.extrinsic_R, dtype=float)
         self._t_LI = np.asarray(cfg.imu.extrinsic_t, dtype=float)
+        es = cfg.estimator
+        self._floor = np.array([es.map_floor_rot**2] * 3 + [es.map_floor_pos**2] * 3)
 
     def fit(
         self,
@@ -134,7 +138,7 @@ class ScanFitter:
             if first:
                 x_pred.p = np.zeros(3)  # the world origin is the first pose
         elif len(ds):
-            res = self._update(x_pred, pred.P, ds, ds_cnt)
+            res, fit.visibility = self._update(x_pred, pred.P, ds, ds_cnt)
             fit.x, fit.P, fit.res = res.state, res.P, res
             fit.iterations, fit.n_res = res.iterations, res.num_residuals
             fit.score = float(res.info.get("inliers", 0.0))
@@ -143,8 +147,9 @@ class ScanFitter:
 
     def _update(
         self, x: NavState, P: np.ndarray, ds: np.ndarray, counts: np.ndarray
-    ) -> UpdateResult:
-        """The iterated point-to-plane update of the predicted (x, P) with the centroids."""
+    ) -> tuple[UpdateResult, Visibility | None]:
+        """The iterated point-to-plane update of the predicted (x, P) with the centroids, and
+        what the last linearisation saw along each direction."""
         es, max_points = self._es, self._pp.max_points
         if max_points and len(ds) > max_points:  # a fixed stride keeps it deterministic
             sel = np.linspace(0, len(ds) - 1, max_points).astype(np.int64)
@@ -161,8 +166,9 @@ class ScanFitter:
             min_spread=es.min_spread,
             weights=_count_weights(counts, es.count_weight_cap) if es.count_weighting else None,
             plane_sigma=es.plane_sigma,
+            guard=self._guard(P),
         )
-        return iterated_update(
+        res = iterated_update(
             x,
             P,
             meas,
@@ -171,5 +177,13 @@ class ScanFitter:
             eps=es.convergence_eps,
             min_residuals=es.min_residuals,
             research_tol=es.research_tol,
-            degenerate_eig=es.degenerate_eig if es.degeneracy_guard else 0.0,
+            information_floor=self._floor if es.degeneracy_guard else None,
         )
+        return res, meas.visibility
+
+    def _guard(self, P: np.ndarray) -> Guard:
+        """The degeneracy guard (when on) and the covariance gate for a prior ``P``."""
+        es = self._es
+        align = es.alignment_min if es.degeneracy_guard else 0.0
+        pos_cov = P[POS, POS].copy() if es.gate_sigma > 0 else None
+        return Guard(align, es.axis_points, es.weak_points, pos_cov, es.gate_sigma)

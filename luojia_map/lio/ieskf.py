@@ -10,12 +10,12 @@ Equations follow Xu & Zhang, "FAST-LIO", RA-L 2021, and Xu et al., "FAST-LIO2", 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from luojia_map.geometry import so3_right_jacobian
-from luojia_map.lio.state import DIM, POS, ROT, VEL, NavState, boxminus, boxplus
+from luojia_map.lio.state import DIM, ROT, NavState, boxminus, boxplus
 from luojia_map.native import core
 
 
@@ -108,37 +108,25 @@ class UpdateResult:
     iterations: int
     converged: bool
     num_residuals: int
-    hth: np.ndarray  # (6, 6) at the final linearisation point, as the model returned it
+    hth: np.ndarray  # (6, 6) at the final linearisation point, as the update used it
     info: dict
-    # world-frame position directions whose LiDAR information was withheld (k, 3)
-    degenerate_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
-def remove_degenerate(
-    hth: np.ndarray, htz: np.ndarray, n: int, thr: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """HᵀH, Hᵀz with the LiDAR's information along degenerate position directions removed.
+def capped_information(
+    hth: np.ndarray, htz: np.ndarray, r: float, floor: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The scan's normal equations with its information capped at the map's precision.
 
-    Solution remapping (Zhang, Kaess & Singh, "On degeneracy of optimization-based state
-    estimation problems", ICRA 2016) in Kalman form: the eigenvectors u of the position
-    block of HᵀH whose eigenvalue per residual is below ``thr`` (the axis of a corridor
-    longer than the sensor's reach) are projected out of H's position columns, H ← H·Q with
-    Q = diag(I, I − uuᵀ), before K = (HᵀR⁻¹H + P⁻¹)⁻¹HᵀR⁻¹ (paper Eq. 1) is formed. Only
-    the position block is judged: its columns are world-frame unit normals, so its
-    eigenvalues are scale-free, unlike the 6×6 whose rotation columns grow with range.
-    Projecting the columns (not just the eigenvalue) also drops the cross terms with the
-    rotation, through which the noise of near-parallel wall normals would otherwise still
-    drag the position along the axis. What is left along u is the IMU prediction.
-    Returns (HᵀH, Hᵀz, the removed axes as rows (k, 3), world frame).
+    The scan alone estimates δ̂ = J⁻¹g with covariance J⁻¹ (J = HᵀH/r, g = Hᵀz/r). If the map
+    it is matched against is itself only known to Σ = diag(``floor``), the covariance is
+    J⁻¹ + Σ, i.e. information J' = (I + JΣ)⁻¹J and gradient g' = (I + JΣ)⁻¹g (push-through
+    identity; no inverse of a singular J is needed). Directions the scan barely sees keep
+    their information, the ones it pins to a millimetre are held to Σ. Returned in HᵀH, Hᵀz
+    form (times r), so the update's algebra is unchanged.
     """
-    lam, V = np.linalg.eigh(hth[3:, 3:])
-    bad = lam / max(n, 1) < thr
-    if not bad.any():
-        return hth, htz, np.zeros((0, 3))
-    U = V[:, bad]
-    Q = np.eye(6)
-    Q[3:, 3:] -= U @ U.T
-    return Q @ hth @ Q, Q @ htz, U.T.copy()
+    M = np.linalg.inv(np.eye(6) + (hth / r) * floor[None, :])
+    capped = M @ hth
+    return 0.5 * (capped + capped.T), M @ htz
 
 
 def iterated_update(
@@ -150,7 +138,7 @@ def iterated_update(
     eps: float = 1e-3,
     min_residuals: int = 6,
     research_tol: float = 0.0,
-    degenerate_eig: float = 0.0,
+    information_floor: np.ndarray | None = None,
 ) -> UpdateResult:
     """Iterated error-state update (T-RO 2022 eq. 18) with the state-dimension gain.
 
@@ -160,9 +148,10 @@ def iterated_update(
     (FAST-LIO2: neighbours are searched again only once an iteration has converged, and the
     loop ends when it converges with them). If the pose moved less than ``research_tol``
     (rad / m, every component) since the last search, that search is trusted as final. Works for any state size n ≥ 6 whose first
-    six error components are [δθ, δp] (the LiDAR-only mode uses n = 6). With
-    ``degenerate_eig`` > 0, every linearisation withholds the LiDAR information along the
-    degenerate position directions (:func:`remove_degenerate`), so the prior carries them.
+    six error components are [δθ, δp] (the LiDAR-only mode uses n = 6). With an
+    ``information_floor`` (6 variances: rotation, position), a linearisation whose model
+    reports ``info["degenerate"]`` (a direction it could not see) has its information capped
+    at that precision (:func:`capped_information`).
     """
     n = P_prior.shape[0]
     x = x_prior.copy()
@@ -175,7 +164,6 @@ def iterated_update(
     it = 0
     research = True
     x_search = x
-    axes = np.zeros((0, 3))
     for it in range(1, max_iterations + 1):
         if research:
             x_search = x
@@ -183,8 +171,8 @@ def iterated_update(
         if count < min_residuals:
             return UpdateResult(x_prior.copy(), P_prior.copy(), it, False, count, hth, info)
         hth_used = hth
-        if degenerate_eig > 0:
-            hth_used, htz, axes = remove_degenerate(hth, htz, count, degenerate_eig)
+        if information_floor is not None and info.get("degenerate"):
+            hth_used, htz = capped_information(hth, htz, r, information_floor)
         d = _boxminus_n(x, x_prior, n)
         Jinv = np.eye(n)
         Jinv[ROT, ROT] = so3_right_jacobian(d[ROT])
@@ -194,9 +182,6 @@ def iterated_update(
         S_inv = np.linalg.inv(S)
         K_z = S_inv[:, :6] @ htz / r
         K_H[:, :6] = S_inv[:, :6] @ hth_used / r
-        if len(axes):
-            M = _remap(axes, n)
-            K_z, K_H = M @ K_z, M @ K_H
         mu0 = -Jinv @ d
         dx = -K_z + mu0 - K_H @ mu0
         x = _boxplus_n(x, dx, n)
@@ -208,30 +193,9 @@ def iterated_update(
             research = True
         else:
             research = False
-    if len(axes):
-        # The remapped gain K' = M·K is not the optimal one: the Joseph form keeps P honest
-        # (unchanged along the withheld axes) where (I − K'H)P would not.
-        IKH = np.eye(n) - K_H
-        KS = M @ S_inv[:, :6]
-        P = IKH @ Pj @ IKH.T + KS @ hth_used @ KS.T / r
-    else:
-        P = (np.eye(n) - K_H) @ Pj
+    P = (np.eye(n) - K_H) @ Pj
     P = 0.5 * (P + P.T)
-    return UpdateResult(x, P, it, converged, count, hth, info, axes)
-
-
-def _remap(axes: np.ndarray, n: int) -> np.ndarray:
-    """M = I with the position and velocity blocks I − UUᵀ: the correction K·z, once
-    remapped as M·K·z (Zhang et al. 2016), leaves the state along the world axes U where
-    the prediction put it. Without it the wall updates would still move position and
-    velocity along the axis through their prior correlations with attitude and the
-    across-axis position (a random walk of centimetres per scan in a long corridor)."""
-    M = np.eye(n)
-    proj = np.eye(3) - axes.T @ axes
-    M[POS, POS] = proj
-    if n >= VEL.stop:
-        M[VEL, VEL] = proj
-    return M
+    return UpdateResult(x, P, it, converged, count, hth_used, info)
 
 
 def _boxplus_n(x: NavState, dx: np.ndarray, n: int) -> NavState:

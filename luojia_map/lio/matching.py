@@ -12,9 +12,27 @@ world origin, which our origin-at-first-pose world makes common. The 6×6 normal
 of each iteration are one compiled pass too (``accumulate``). As in FAST-LIO2, neighbours
 and planes are searched only on the first iteration and after an iteration converged; the
 iterations in between re-use them (their cost is then a few dot products).
+
+What a scan cannot see (the degeneracy guard). In a plain gallery the walls, floor and roof
+fix everything but the position along the axis u. Their fitted normals still lean a few
+degrees along u at random (five noisy neighbours per plane), and thousands of them add up to
+a fake information Σ w (n·u)² that, with the residuals' noise, drags the pose along u and
+makes the filter sure of it. The kernel splits the information of each eigen-direction u of
+the position block into what comes from planes that face u (|n·u| ≥ ``align_min``, the far
+end wall) and what comes from planes that only graze it. Where the grazing part is the
+larger, the grazing rows lose their component along u and the facing rows keep the weight
+max(0, 1 − ``axis_points``/A): 300 points on a wall 35 m ahead count nearly in full, three
+stray planes not at all. Unlike a yes/no threshold on λmin per residual (Zhang, Kaess &
+Singh, ICRA 2016), a far wall seen beside thousands of side-wall points keeps its say; like
+X-ICP's localizability (Tuna et al., T-RO 2023) it judges each direction by the normals that
+point along it. The update (ieskf) then caps such a scan's information at the map's own
+precision, and nothing else is remapped: position, velocity and biases follow the IMU along
+u, and P grows there as the IMU model says.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,6 +41,41 @@ from luojia_map.mapping.voxel_map import VoxelMap
 from luojia_map.native import core
 
 _EMPTY = np.zeros(0)
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """What the scan saw along each eigen-direction of its position information (last call).
+
+    ``directions`` rows are world unit vectors, weakest first; ``information`` are the
+    eigenvalues of Σ w n nᵀ, ``aligned`` the part from planes that face each direction,
+    ``trust`` the weight its facing rows kept, and ``noisy`` whether the rest was mostly
+    plane-fit noise (then taken out).
+    """
+
+    directions: np.ndarray  # (3, 3)
+    information: np.ndarray  # (3,)
+    aligned: np.ndarray  # (3,)
+    trust: np.ndarray  # (3,)
+    noisy: np.ndarray  # (3,) bool
+
+    @property
+    def degenerate(self) -> bool:
+        """Some direction was mostly noise: the scan could not see along it on its own."""
+        return bool(self.noisy.any())
+
+
+@dataclass(frozen=True)
+class Guard:
+    """The degeneracy guard's settings (``estimator.alignment_min``, ``axis_points``,
+    ``weak_points``), and
+    the gate: residuals within ``gate`` predicted σ of the prior position covariance count."""
+
+    align_min: float
+    axis_points: float
+    weak_points: float
+    pos_cov: np.ndarray | None  # (3, 3) prior position covariance, or None: no gate
+    gate: float
 
 
 class PointToPlane:
@@ -41,6 +94,7 @@ class PointToPlane:
         min_spread: float = 0.0,
         weights: np.ndarray | None = None,
         plane_sigma: float = 0.0,
+        guard: Guard | None = None,
     ):
         self.map = vmap
         self.points = points
@@ -53,6 +107,8 @@ class PointToPlane:
         self.min_spread = min_spread
         self.weights = weights  # prior per-point weights (mean 1), e.g. raw points per voxel
         self.plane_sigma = plane_sigma
+        self.guard = guard
+        self.visibility: Visibility | None = None  # of the last call
         self.searches = 0
         self._idx = np.zeros(0, np.int64)
         self._n = np.zeros((0, 3))
@@ -90,9 +146,13 @@ class PointToPlane:
         # or the plane threshold): compares two predictions of the same scan.
         c = self.robust if self.robust > 0 else self.plane_threshold
         prior = _EMPTY if self._prior is None else self._prior
-        hth, htz, m, inliers = core.accumulate(
-            self._pb, self._n, self._d, self._sr, prior, x.R, x.p, self.s_test, self.robust, c
-        )
-        # The degeneracy guard lives in the update (ieskf.remove_degenerate): it needs no
-        # point data, only these 6×6 sums.
-        return hth, htz, int(m), {"raw_hth": hth, "inliers": float(inliers)}
+        g = self.guard
+        pos_cov = _EMPTY if g is None or g.pos_cov is None else g.pos_cov
+        hth, htz, m, inliers, dirs, lam, aligned, trust, noisy = core.accumulate(
+            self._pb, self._n, self._d, self._sr, prior, x.R, x.p, self.s_test, self.robust, c,
+            pos_cov, 0.0 if g is None else g.gate, 0.0 if g is None else g.align_min,
+            0.0 if g is None else g.axis_points, 0.0 if g is None else g.weak_points,
+        )  # fmt: skip
+        self.visibility = Visibility(dirs, lam, aligned, trust, noisy > 0.5)
+        info = {"inliers": float(inliers), "degenerate": self.visibility.degenerate}
+        return hth, htz, int(m), info

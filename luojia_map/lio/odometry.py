@@ -29,7 +29,8 @@ from luojia_map.lio.imu_buffer import ImuBuffer
 from luojia_map.lio.init import InitResult, static_init
 from luojia_map.lio.predictor import ConstantVelocity, ImuPropagation, Mode, Predictor
 from luojia_map.lio.scan import preprocess
-from luojia_map.lio.state import NavState
+from luojia_map.lio.state import POS, NavState
+from luojia_map.lio.stretches import Stretch, StretchTracker
 from luojia_map.mapping.voxel_map import get_voxel_map
 from luojia_map.types import ImuSample, LidarScan
 
@@ -78,6 +79,7 @@ class LioOdometry:
         self._t_LI = np.asarray(config.imu.extrinsic_t, dtype=float)
         self.map = get_voxel_map(config.map)
         self._fitter = ScanFitter(config, self.map)
+        self.stretches = StretchTracker(config.estimator)  # where the IMU carried a direction
         self._predictor: Predictor | None = None  # chosen at initialisation
         self._est: Estimate | None = None
         self.scans_done = 0
@@ -97,7 +99,11 @@ class LioOdometry:
     @property
     def warnings(self) -> list[str]:
         """Human-readable warnings (one per kind of problem, with counts)."""
-        return self.diagnostics.warnings(self.mode)
+        return self.diagnostics.warnings(self.mode, self.stretches.finish())
+
+    def finish_stretches(self) -> list[Stretch]:
+        """The stretches the IMU carried, the last one closed at the end of the run."""
+        return self.stretches.finish()
 
     # ------------------------------------------------------------------ input
     def push(self, msg: LidarScan | ImuSample) -> list[ScanResult]:
@@ -183,9 +189,11 @@ class LioOdometry:
         tm = {"preprocess": (time.perf_counter() - t_start) * 1e3}
         fit = self._register(prepared, predictor, tm)
         min_eig, min_eig_pos = self._assess(fit)
+        carried = self.stretches.carried(fit.visibility, fit.res.hth if fit.res else None)
+        self.stretches.scan(prepared.t_end, fit.x.p, fit.P[POS, POS], carried)
         t_map = time.perf_counter()
         self._advance(fit, prepared.t_end, predictor)
-        origin = self._grow_map(fit)
+        origin = self._grow_map(fit, carried)
         t_done = time.perf_counter()
         tm["map"] = (t_done - t_map) * 1e3
         tm["total"] = (t_done - t_start) * 1e3
@@ -279,11 +287,35 @@ class LioOdometry:
         self._est = Estimate(fit.x, fit.P, t_end)
         predictor.consumed(t_end)
 
-    def _grow_map(self, fit: Fit) -> np.ndarray:
-        """Insert the scan's centroids at the new pose, move the map window; the LiDAR origin."""
+    def _grow_map(self, fit: Fit, carried: np.ndarray | None) -> np.ndarray:
+        """Insert the scan's centroids at the new pose, move the map window; the LiDAR origin.
+
+        While the pose is unsure along a direction the IMU carried, only the centroids near
+        the sensor along it go in (``map.carried_insert_range``).
+        """
         R, p = fit.x.R, fit.x.p
-        if len(fit.ds):
-            self.map.insert(fit.ds @ R.T + p, fit.ds_int)
         origin = R @ self._t_LI + p
+        if len(fit.ds):
+            world = fit.ds @ R.T + p
+            keep = self._insertable(fit, world - origin, carried)
+            self.map.insert(world[keep], fit.ds_int[keep])
         self.map.follow(origin)
         return origin
+
+    def _insertable(
+        self, fit: Fit, offsets: np.ndarray, u: np.ndarray | None
+    ) -> np.ndarray | slice:
+        """Which centroids (offsets from the sensor, world) may go into the map, ``u`` the
+        direction the scan left to the IMU."""
+        if u is None:
+            return slice(None)
+        std = float(np.sqrt(max(float(u @ fit.P[POS, POS] @ u), 0.0)))
+        if std <= 0.5 * self.cfg.map.voxel:
+            return slice(None)
+        keep = np.abs(offsets @ u) <= self.cfg.map.carried_insert_range
+        far = np.flatnonzero(~keep)
+        if len(far):
+            reach2 = min(3.0 * std, 2.0) ** 2  # the k-NN searches this far at most
+            _, d2 = self.map.knn(fit.ds[far] @ fit.x.R.T + fit.x.p, 1, reach2)
+            keep[far] = d2[:, 0] > reach2  # nothing mapped near it: new structure
+        return keep

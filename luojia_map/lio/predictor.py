@@ -87,6 +87,27 @@ def _inflated(P: np.ndarray, es: EstimatorConfig, velocity: bool) -> np.ndarray:
     return P
 
 
+def _tilt_bias_prior(P: np.ndarray, init: InitResult, sigma: float) -> None:
+    """Make the horizontal accelerometer bias and the gravity tilt one unknown, in place.
+
+    At rest the accelerometer reads f = −Rᵀg + b_a: a bias ε across gravity and a tilt of
+    gravity by R·ε read the same (b_a + ε, g + Rε leave f unchanged), so the rest window
+    cannot tell them apart and the initialisation puts all of it in the attitude. Only a
+    turn of the platform separates them. Giving both the std ``sigma`` with that perfect
+    correlation lets the filter move them together; with independent priors (a tight
+    gravity, a loose bias) it explains the first turns with the bias alone and, flying the
+    other way, sees twice the bias as a false acceleration (metres in a plain gallery).
+    """
+    R0 = init.R0
+    up = -(R0.T @ init.gravity)
+    up /= np.linalg.norm(up)  # the body's up at rest
+    across = sigma**2 * (np.eye(3) - np.outer(up, up))  # bias across gravity, body frame
+    P[BA, BA] = sigma**2 * np.eye(3)  # across it as well as along it
+    P[GRAV, GRAV] += R0 @ across @ R0.T
+    P[GRAV, BA] = R0 @ across
+    P[BA, GRAV] = P[GRAV, BA].T
+
+
 class ImuPropagation:
     """The IESKF's prediction: integrate the buffered IMU samples over each scan interval."""
 
@@ -113,6 +134,8 @@ class ImuPropagation:
         P[BG, BG] = np.eye(3) * es.init_gyro_bias_std**2
         P[BA, BA] = np.eye(3) * es.init_accel_bias_std**2
         P[GRAV, GRAV] = np.eye(3) * es.init_gravity_std**2
+        if init.at_rest:
+            _tilt_bias_prior(P, init, es.init_accel_bias_std)
         return x, P
 
     def ready(self, t_end: float, waiting: int) -> bool:

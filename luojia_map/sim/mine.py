@@ -150,7 +150,9 @@ class MineLayout:
         side = piece // 2  # 0: gallery A, 1: cross-cut 2, 2: gallery B, 3: cross-cut 1
         c = self.turn.cut
         # where each side's straight starts, and its heading
-        origin = np.array([[c, 0.0], [self.length, c], [self.length - c, self.spacing], [0.0, self.spacing - c]])
+        origin = np.array(
+            [[c, 0.0], [self.length, c], [self.length - c, self.spacing], [0.0, self.spacing - c]]
+        )
         heading0 = 0.5 * np.pi * side
         on_turn = piece % 2 == 1
         xy = np.empty((len(sl), 2))
@@ -190,7 +192,12 @@ def mine_layout(seed: int) -> MineLayout:
     features: list[tuple[str, tuple[float, ...]]] = []
     # Each junction gets 2-4 features where the flight never goes: in the bay between the
     # cross-cut and the gallery's end wall, and roof supports along the outer side wall.
-    junctions = ((0.0, 0.0, -1, -1), (length, 0.0, 1, -1), (length, spacing, 1, 1), (0.0, spacing, -1, 1))
+    junctions = (
+        (0.0, 0.0, -1, -1),
+        (length, 0.0, 1, -1),
+        (length, spacing, 1, 1),
+        (0.0, spacing, -1, 1),
+    )
     for jx, jy, sx, sy in junctions:
         wall_x = jx + sx * cw / 2  # the gallery's end wall
         wall_y = jy + sy * gw / 2  # the gallery's outer side wall

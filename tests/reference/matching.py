@@ -78,22 +78,52 @@ def accumulate(
     s_test: float,
     robust: float,
     inlier_c: float,
-) -> tuple[np.ndarray, np.ndarray, int, float]:
-    """The compiled ``accumulate``: HᵀWH, HᵀWr, the residual count and Σ 1/(1 + (r/c)²).
+    pos_cov: np.ndarray | None = None,
+    gate: float = 0.0,
+    align_min: float = 0.0,
+    axis_points: float = 0.0,
+    weak_points: float = 0.0,
+) -> tuple:
+    """The compiled ``accumulate``: HᵀWH, HᵀWr, the residual count, Σ 1/(1 + (r/c)²) and what
+    the scan saw along each eigen-direction (directions, information, aligned, trust, noisy).
 
-    r = n·(R p_b + p) + d, kept by FAST-LIO2's s-test; H row [(p_b × Rᵀn)ᵀ, nᵀ] for the right
-    perturbation R·Exp(δθ); W = prior × Cauchy(r / robust) (robust > 0, re-evaluated every
-    iteration: IRLS).
+    r = n·(R p_b + p) + d, kept by FAST-LIO2's s-test or within ``gate`` σ of the position
+    covariance (σ² = nᵀPn); H row [(p_b × Rᵀn)ᵀ, mᵀ] for the right perturbation R·Exp(δθ),
+    m the normal less its components along the noisy directions for the rows that only
+    graze them; W = prior × Cauchy(r / max(robust, σ)) × the trust of the directions a row
+    faces (see luojia_map.lio.matching).
     """
     r = np.einsum("mi,mi->m", n, pb @ R.T + p) + d
-    good = 1.0 - 0.9 * np.abs(r) / sqrt_range > s_test
-    pb, n, r = pb[good], n[good], r[good]
+    keep = 1.0 - 0.9 * np.abs(r) / sqrt_range > s_test
+    sigma = np.zeros(len(r))
+    if pos_cov is not None and len(pos_cov):
+        sigma = np.sqrt(np.maximum(np.einsum("mi,ij,mj->m", n, pos_cov, n), 0.0))
+        keep |= np.abs(r) < gate * sigma
+    pb, n, r, sigma = pb[keep], n[keep], r[keep], sigma[keep]
+    w = np.ones(len(r)) if prior is None else prior[keep].astype(float)
+    if robust > 0:
+        w = w / (1.0 + (r / np.maximum(robust, sigma)) ** 2)
+    inliers = float(np.sum(1.0 / (1.0 + (r / inlier_c) ** 2)))
+    lam, V = np.zeros(3), np.eye(3)
+    aligned, trust, noisy = np.zeros(3), np.ones(3), np.zeros(3, bool)
+    m = n.copy()
+    if align_min > 0 and len(r):
+        lam, vecs = np.linalg.eigh((n * w[:, None]).T @ n)
+        V = vecs.T
+        a = n @ V.T  # (rows, directions)
+        facing = np.abs(a) >= align_min
+        aligned = np.sum(np.where(facing, w[:, None] * a * a, 0.0), axis=0)
+        noisy = aligned < np.maximum(lam - aligned, weak_points)
+        trust = np.where(
+            aligned > axis_points, 1.0 - axis_points / np.maximum(aligned, 1e-300), 0.0
+        )
+        for k in range(3):
+            w = np.where(facing[:, k], w * trust[k], w)
+            if noisy[k]:
+                graze = ~facing[:, k]
+                m[graze] -= np.outer(m[graze] @ V[k], V[k])
     H = np.empty((len(r), 6))
     H[:, :3] = np.cross(pb, n @ R)
-    H[:, 3:] = n
-    w = None if prior is None else prior[good]
-    if robust > 0:
-        wr = 1.0 / (1.0 + (r / robust) ** 2)
-        w = wr if w is None else w * wr
-    Hw = H if w is None else H * w[:, None]
-    return Hw.T @ H, Hw.T @ r, len(r), float(np.sum(1.0 / (1.0 + (r / inlier_c) ** 2)))
+    H[:, 3:] = m
+    Hw = H * w[:, None]
+    return Hw.T @ H, Hw.T @ r, len(r), inliers, V, lam, aligned, trust, noisy.astype(float)

@@ -47,10 +47,13 @@ class ImuConfig:
 
     units: str = "auto"  # "auto" | "g" | "mps2", passed to the reader
     gyro_noise: float = 0.01  # rad/s/√Hz, white gyro noise density
-    accel_noise: float = 0.02  # m/s²/√Hz, white accelerometer noise density: FAST-LIO2's
-    # mid360 acc_cov = 0.1 applied per 200 Hz step is 0.022 as a density (0.1 was 4.5x that,
-    # which let the velocity wander and ruined the dead reckoning of plain galleries)
+    accel_noise: float = 0.1  # m/s²/√Hz, white accelerometer noise density (a drone's
+    # vibration, and room for a moving start's first errors: 0.02, FAST-LIO2's acc_cov as a
+    # density, made such starts diverge)
     gyro_bias_walk: float = 1e-4  # rad/s²/√Hz
+    gap_gyro_noise: float = 0.1  # rad/s/√Hz; across an IMU gap the filter holds the rate and
+    gap_accel_noise: float = 1.0  # m/s²/√Hz; the velocity: this is how wrong that may be (a
+    # drone's manoeuvres), so the LiDAR can re-locate the pose after the gap
     accel_bias_walk: float = 1e-4  # m/s³/√Hz: FAST-LIO2's b_acc_cov = 1e-4 per step is 7e-4;
     # a tenth of a mg over a minute keeps the bias learnt at the junctions through a gallery
     init_time: float = 2.0  # s of rest at the start used for gravity and biases (paper: 2 s)
@@ -108,6 +111,9 @@ class EstimatorConfig:
     init_vel_std: float = 0.05  # m/s at rest
     init_vel_std_moving: float = 1.0  # m/s when the start is not at rest: the velocity is
     # unknown, of the order of an indoor flight's speed
+    init_tilt_std_moving: float = 0.2  # rad when the start is not at rest: the mean specific
+    # force of a moving start includes the platform's acceleration (2 m/s² tilts it 0.2 rad),
+    # so the world (the first scan's frame) may be tilted so much from gravity
     init_gyro_bias_std: float = 0.01  # rad/s
     init_accel_bias_std: float = 0.05  # m/s²; at rest the horizontal bias and a tilt of
     # gravity read the same: both get this std, perfectly correlated (lio.predictor)
@@ -275,6 +281,7 @@ class MapConfig:
             "estimator.reset_rot_std": self.estimator.reset_rot_std,
             "estimator.init_pos_std": self.estimator.init_pos_std,
             "estimator.init_vel_std_moving": self.estimator.init_vel_std_moving,
+            "estimator.init_tilt_std_moving": self.estimator.init_tilt_std_moving,
             "estimator.time_jump": self.estimator.time_jump,
             "imu.max_scan_lag": self.imu.max_scan_lag,
             "imu.min_init_samples": self.imu.min_init_samples,

@@ -12,6 +12,7 @@ from luojia_map.lio.imu_buffer import ImuBuffer
 from luojia_map.lio.init import static_init
 from luojia_map.lio.predictor import ConstantVelocity, ImuPropagation, Mode
 from luojia_map.lio.state import POS, ROT, VEL, NavState
+from luojia_map.lio.stretches import Stretch
 from luojia_map.map_report import (
     DegeneracyReport,
     InitReport,
@@ -148,12 +149,22 @@ def test_diagnostics_count_and_word_every_problem() -> None:
     assert diag.counts == {"time_jumps": 1, "empty_scans": 2, "degenerate_scans": 2}
     axis = diag.degenerate_axis
     assert axis is not None and axis[1] > 0.99  # sign-free, largest component positive
-    imu_text, cv_text = diag.warnings(Mode.LIDAR_INERTIAL), diag.warnings(Mode.LIDAR_ONLY)
+    gallery = [
+        Stretch(10.0, 14.0, (1.0, 0.0, 0.0), 8.0, 0.12, 40),
+        Stretch(30.0, 52.5, (0.9999, 0.01, 0.0), 45.3, 0.81, 225),
+    ]
+    imu_text = diag.warnings(Mode.LIDAR_INERTIAL, gallery)
+    cv_text = diag.warnings(Mode.LIDAR_ONLY, gallery)
     assert imu_text[0].startswith("2 scans had no usable points")
     assert "1 time jumps over 0.5 s between scans" in imu_text
-    assert imu_text[-1].endswith("(the IMU carried the weak directions)")
-    assert "mostly along [0.05, 1.00, 0.00]" in imu_text[-1]
-    assert cv_text[-1].endswith("(the constant-velocity prior carried the weak directions)")
+    # the λmin count alone is no warning any more: only what the IMU really carried is
+    assert not any("geometrically degenerate" in w for w in imu_text)
+    assert imu_text[-1].startswith("the LiDAR could not fix the position along one direction "
+                                   "for 26.5 s in 2 stretches")  # fmt: skip
+    assert "the longest, 22.5 s over 45 m along [1.00, 0.01, 0.00]" in imu_text[-1]
+    assert "standard deviation of 0.81 m" in imu_text[-1] and "the IMU carried it" in imu_text[-1]
+    assert "the constant-velocity prior carried it" in cv_text[-1]
+    assert diag.warnings(Mode.LIDAR_INERTIAL, []) == imu_text[:-1]
 
 
 def test_diagnostics_outages_are_cut_at_a_reset() -> None:
@@ -167,7 +178,7 @@ def test_diagnostics_outages_are_cut_at_a_reset() -> None:
     diag.discontinuity(1.9)
     diag.held(resume=3.0, t_prev=1.1)
     assert diag.counts == {"imu_gap_intervals": 1, "discontinuities": 1, "discontinuities_held": 1}
-    text = diag.warnings(Mode.LIDAR_INERTIAL)
+    text = diag.warnings(Mode.LIDAR_INERTIAL, [])
     assert any("longest 1.900 s): 1 not bridged" in w for w in text), text
     assert any("IMU gaps: 1 intervals" in w and "longest 0.105 s" in w for w in text), text
 
@@ -182,7 +193,7 @@ def test_report_without_input_or_imu_omits_their_keys() -> None:
         map_points=0,
         init=InitReport(imu_units=None, result=None),
         timings_ms=stage_timings(("update",), []),
-        degeneracy=DegeneracyReport.summarise([], 0.01, None),
+        degeneracy=DegeneracyReport.summarise([], 0.01, None, [], 0),
         lidar_only=True,
         kernels="compiled",
         interrupted=False,
@@ -201,16 +212,18 @@ def test_report_without_input_or_imu_omits_their_keys() -> None:
         "min_eig_hth": None,
         "min_eig_pos_per_point": None,
         "degenerate_scans": 0,
+        "carried_scans": 0,
+        "stretches": [],
     }
 
 
 def test_degeneracy_summary_names_the_axis_only_with_degenerate_scans() -> None:
     eigs = [(5.0, 0.2), (float("nan"), float("nan")), (3.0, 0.001), (4.0, 0.1)]
-    deg = DegeneracyReport.summarise(eigs, 0.01, [0.123456, 0.99, 0.0])
+    deg = DegeneracyReport.summarise(eigs, 0.01, [0.123456, 0.99, 0.0], [], 0)
     assert deg.degenerate_scans == 1 and deg.degenerate_axis_world == [0.1235, 0.99, 0.0]
     assert deg.min_eig_hth is not None and deg.min_eig_hth.min == 3.0
     assert deg.min_eig_hth.median == 4.0  # the scan without an update is left out
-    none = DegeneracyReport.summarise(eigs[:1], 0.01, [1.0, 0.0, 0.0])
+    none = DegeneracyReport.summarise(eigs[:1], 0.01, [1.0, 0.0, 0.0], [], 0)
     assert none.degenerate_axis_world is None and "degenerate_axis_world" not in none.to_dict()
 
 

@@ -191,7 +191,7 @@ py::tuple propagate(const Arr& R0, const Arr& p0, const Arr& v0, const Arr& bg, 
     const double* G = data_of(gyro, m + 1, 3, "gyro");
     const double* A = data_of(accel, m + 1, 3, "accel");
     const double* Pin = data_of(P0, D, D, "P");
-    const double* nz = data_of(noise, 1, 4, "noise");
+    const double* nz = data_of(noise, 1, 6, "noise");  // + the gap rate and accel densities
     const bool* gp = gap.data();
     if (gap.size() != m) throw std::invalid_argument("gap: one flag per interval");
     M3 R;
@@ -280,7 +280,9 @@ py::tuple propagate(const Arr& R0, const Arr& p0, const Arr& v0, const Arr& bg, 
                     for (int k = 0; k < D; ++k) s += FP[D * r + k] * F[D * c + k];
                     P[D * r + c] = s;
                 }
-            const double q[4] = {nz[0] * nz[0] * dt, nz[1] * nz[1] * dt, nz[2] * nz[2] * dt,
+            // where the IMU is silent the rate and velocity held are guesses: nz[4], nz[5]
+            const double g_rate = gp[j] ? nz[4] : nz[0], g_acc = gp[j] ? nz[5] : nz[1];
+            const double q[4] = {g_rate * g_rate * dt, g_acc * g_acc * dt, nz[2] * nz[2] * dt,
                                  nz[3] * nz[3] * dt};
             for (int k = 0; k < 3; ++k) {
                 P[D * k + k] += q[0];              // gyro → δθ

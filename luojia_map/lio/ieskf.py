@@ -30,7 +30,9 @@ class ImuNoise:
     gyro: float = 0.01  # rad/s/√Hz
     accel: float = 0.1  # m/s²/√Hz
     gyro_bias: float = 1e-4  # rad/s²/√Hz (random walk)
-    accel_bias: float = 1e-3  # m/s³/√Hz (random walk)
+    accel_bias: float = 1e-4  # m/s³/√Hz (random walk)
+    gap_gyro: float = 0.1  # rad/s/√Hz: how far the rate held across an IMU gap may be off
+    gap_accel: float = 1.0  # m/s²/√Hz: ... and the velocity (a drone's manoeuvres)
 
 
 @dataclass
@@ -75,7 +77,9 @@ def propagate(
         e = np.zeros((0, 3))
         return x, P.copy(), Segments(t[:0], np.zeros((0, 3, 3)), e, e, e, e)
     gap = np.zeros(m, bool) if gap is None else np.asarray(gap, bool)
-    q = np.array([noise.gyro, noise.accel, noise.gyro_bias, noise.accel_bias])
+    q = np.array(
+        [noise.gyro, noise.accel, noise.gyro_bias, noise.accel_bias, noise.gap_gyro, noise.gap_accel]
+    )
     gyro, accel = np.asarray(gyro, float), np.asarray(accel, float)
     x.R, x.p, x.v, P, *seg = core.propagate(
         x.R, x.p, x.v, x.bg, x.ba, x.g, P, t, gyro, accel, q, gap

@@ -106,7 +106,8 @@ def static_init(t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, cfg: ImuConf
     # ICM-40609 has tens of mg); more is a unit or scale problem, fixed by scaling.
     if abs(mag - gravity) <= cfg.gravity_tolerance * gravity:
         scale = 1.0
-        ba = mean_a * (1.0 - gravity / mag)
+        # only at rest is the difference a bias; in motion it is the platform's acceleration
+        ba = mean_a * (1.0 - gravity / mag) if at_rest else np.zeros(3)
     else:
         scale = gravity / mag
         ba = np.zeros(3)

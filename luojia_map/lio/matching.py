@@ -61,8 +61,9 @@ class Visibility:
 
     @property
     def degenerate(self) -> bool:
-        """Some direction was mostly noise: the scan could not see along it on its own."""
-        return bool(self.noisy.any())
+        """Some weak direction kept less than half its facing rows' weight: the scan could not
+        see along it on its own (a plain gallery's axis), beyond a small scan's sparsity."""
+        return bool(np.any(self.noisy & (self.trust < 0.5)))
 
 
 @dataclass(frozen=True)

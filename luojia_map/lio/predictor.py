@@ -119,7 +119,14 @@ class ImuPropagation:
         self._init = init
         self._es = cfg.estimator
         self._max_lag = im.max_scan_lag
-        self._noise = ImuNoise(im.gyro_noise, im.accel_noise, im.gyro_bias_walk, im.accel_bias_walk)
+        self._noise = ImuNoise(
+            im.gyro_noise,
+            im.accel_noise,
+            im.gyro_bias_walk,
+            im.accel_bias_walk,
+            im.gap_gyro_noise,
+            im.gap_accel_noise,
+        )
 
     def start(self) -> tuple[NavState, np.ndarray]:
         init, es = self._init, self._es
@@ -136,6 +143,12 @@ class ImuPropagation:
         P[GRAV, GRAV] = np.eye(3) * es.init_gravity_std**2
         if init.at_rest:
             _tilt_bias_prior(P, init, es.init_accel_bias_std)
+        else:  # the world, the first scan's frame, may be tilted from gravity by much more
+            horizontal = (
+                np.diag([1.0, 1.0, 0.0])
+                * (np.linalg.norm(init.gravity) * es.init_tilt_std_moving) ** 2
+            )
+            P[GRAV, GRAV] += horizontal
         return x, P
 
     def ready(self, t_end: float, waiting: int) -> bool:

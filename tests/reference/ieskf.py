@@ -25,7 +25,7 @@ def propagate(
     """The compiled ``propagate``: FAST-LIO2 T-RO 2022 §IV-B (eqs. 2-8), right perturbation.
 
     From the state (R0, p0, v0, biases, gravity) and covariance P at t[0], over the knots t
-    with the IMU values at them; ``noise`` holds the gyro, accel, gyro-bias and accel-bias
+    with the IMU values at them; ``noise`` holds the gyro, accel, gyro-bias, accel-bias, gap-rate and gap-accel
     densities. Interval j uses the mean of its end samples, the exact rotation for a
     constant rate and the specific force rotated at the mid-attitude; a gap interval holds
     the rate at zero world acceleration. P ← F_x P F_xᵀ + F_w Q F_wᵀ interval by interval.
@@ -35,7 +35,7 @@ def propagate(
     t = np.asarray(t, dtype=float)
     m = len(t) - 1
     gap = np.asarray(gap, bool)
-    q_gyro, q_accel, q_gyro_bias, q_accel_bias = noise
+    q_gyro, q_accel, q_gyro_bias, q_accel_bias, q_gap_gyro, q_gap_accel = noise
     dts = np.diff(t)
     w = 0.5 * (gyro[:-1] + gyro[1:]) - bg
     a = 0.5 * (accel[:-1] + accel[1:]) - ba
@@ -75,8 +75,9 @@ def propagate(
     F[:, VEL, GRAV] = eye3 * d3
     # Discrete noise F_w Q F_wᵀ: isotropic densities make it diagonal, σ²·Δt per block.
     qd = np.zeros((m, DIM))
-    qd[:, ROT] = (q_gyro**2 * dts)[:, None]
-    qd[:, VEL] = (q_accel**2 * dts)[:, None]
+    # where the IMU is silent the held rate and velocity are guesses: the gap densities
+    qd[:, ROT] = (np.where(gap, q_gap_gyro, q_gyro) ** 2 * dts)[:, None]
+    qd[:, VEL] = (np.where(gap, q_gap_accel, q_accel) ** 2 * dts)[:, None]
     qd[:, BG] = (q_gyro_bias**2 * dts)[:, None]
     qd[:, BA] = (q_accel_bias**2 * dts)[:, None]
     diag = np.diag_indices(DIM)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -82,7 +83,7 @@ def _build_tree(keys: np.ndarray, values: np.ndarray, prune: bool = True) -> lis
     if len(m) > 1 and (np.diff(m) == 0).any():
         raise ValueError("duplicate cell keys")
     leaf = np.ones(len(m), bool)
-    levels: list[_Level] = [None] * (TREE_DEPTH + 1)  # type: ignore[list-item]
+    levels: list[_Level] = [None] * (TREE_DEPTH + 1)  # type: ignore[list-item]  # all set below
     for depth in range(TREE_DEPTH, 0, -1):
         par = m >> 3
         start = np.flatnonzero(np.r_[True, par[1:] != par[:-1]])
@@ -301,16 +302,24 @@ def _parse_preorder(
     return n, depth, prefix, slot
 
 
+def _tree_records(
+    path: str | os.PathLike[str], header: str, record_bytes: int
+) -> tuple[int, float, np.ndarray]:
+    """The header's node count and resolution, and the body's whole records as bytes."""
+    data = _read(path)
+    size, res, off = _parse_header(data, header, path)
+    body = np.frombuffer(data, np.uint8, offset=off)
+    if len(body) < record_bytes:
+        raise InputError(f"{path}: no tree data")
+    return size, res, body[: len(body) // record_bytes * record_bytes]
+
+
 def read_bt_leaves(
     path: str | os.PathLike[str],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Leaves of a ``.bt``: key prefixes (n, 3), depths (n,), occupied flags (n,), resolution."""
-    data = _read(path)
-    size, res, off = _parse_header(data, BT_HEADER, path)
-    body = np.frombuffer(data, np.uint8, offset=off)
-    if len(body) < 2:
-        raise InputError(f"{path}: no tree data")
-    rec = body[: len(body) // 2 * 2].reshape(-1, 2).astype(np.int64)
+    size, res, body = _tree_records(path, BT_HEADER, 2)
+    rec = body.reshape(-1, 2).astype(np.int64)
     slots = np.arange(8)
     codes = (rec[:, slots >> 2] >> (2 * (slots & 3))) & 3  # (n, 8)
     n, depth, prefix, _ = _parse_preorder(codes == CODE_INNER, path)
@@ -331,17 +340,13 @@ def read_ot_leaves(
     path: str | os.PathLike[str],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Leaves of an ``.ot``: key prefixes (n, 3), depths (n,), log-odds (n,) float32, res."""
-    data = _read(path)
-    size, res, off = _parse_header(data, OT_HEADER, path)
-    body = np.frombuffer(data, np.uint8, offset=off)
-    if len(body) < 5:
-        raise InputError(f"{path}: no tree data")
-    rec = np.frombuffer(body[: len(body) // 5 * 5].tobytes(), dtype=[("v", "<f4"), ("m", "u1")])
+    size, res, body = _tree_records(path, OT_HEADER, 5)
+    rec = np.frombuffer(body.tobytes(), dtype=[("v", "<f4"), ("m", "u1")])
     follows = ((rec["m"][:, None].astype(np.int64) >> np.arange(8)) & 1).astype(bool)
     n, depth, prefix, _ = _parse_preorder(follows, path)
     if n != size:
         raise InputError(f"{path}: header says {size} nodes, data holds {n}")
-    leaf = ~follows[:n].any(axis=1)
+    leaf = cast(np.ndarray, ~follows[:n].any(axis=1))  # numpy's stubs: bool or array
     leaf[0] = n == 1 and leaf[0]
     return prefix[leaf], depth[leaf], rec["v"][:n][leaf].copy(), res
 
@@ -365,7 +370,9 @@ def read_ot_grid(path: str | os.PathLike[str]) -> OccupancyGrid:
     return OccupancyGrid.from_cells(keys, logodds[idx], res)
 
 
-def _expand(prefix: np.ndarray, depth: np.ndarray, limit: int = 50_000_000) -> tuple:
+def _expand(
+    prefix: np.ndarray, depth: np.ndarray, limit: int = 50_000_000
+) -> tuple[np.ndarray, np.ndarray]:
     """Depth-16 keys of leaves (pruned ones cover 8^(16-d) cells) and each key's leaf index."""
     span = 1 << (TREE_DEPTH - depth)
     if float(np.sum(span.astype(float) ** 3)) > limit:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -102,7 +103,7 @@ def measurement_gain(P: np.ndarray, H: np.ndarray, r: float) -> np.ndarray:
 #: A measurement model: (state, research) → (HᵀH (6×6), Hᵀz (6,), residual count, info).
 #: z are the residuals h(x) at the state; H their Jacobian w.r.t. [δθ, δp]. ``research``
 #: False lets the model re-use its data association (neighbours, planes) from the last call.
-MeasurementFn = Callable[[NavState, bool], tuple[np.ndarray, np.ndarray, int, dict]]
+MeasurementFn = Callable[[NavState, bool], tuple[np.ndarray, np.ndarray, int, dict[str, Any]]]
 
 
 @dataclass
@@ -113,7 +114,7 @@ class UpdateResult:
     converged: bool
     num_residuals: int
     hth: np.ndarray  # (6, 6) at the final linearisation point, as the update used it
-    info: dict
+    info: dict[str, Any]
 
 
 def capped_information(
@@ -164,7 +165,7 @@ def iterated_update(
     Pj = P_prior
     converged = False
     count = 0
-    info: dict = {}
+    info: dict[str, Any] = {}
     it = 0
     research = True
     x_search = x

@@ -33,6 +33,7 @@ u, and P grows there as the IMU model says.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -140,7 +141,7 @@ class PointToPlane:
 
     def __call__(
         self, x: NavState, research: bool = True
-    ) -> tuple[np.ndarray, np.ndarray, int, dict]:
+    ) -> tuple[np.ndarray, np.ndarray, int, dict[str, Any]]:
         if research or self.searches == 0:
             self.search(x)
         # How many points the plane fits explain (a robust count, Cauchy at the kernel width

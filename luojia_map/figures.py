@@ -10,6 +10,7 @@ its height stretched when the map is flat, so it is not a thin line in an empty 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -94,12 +95,15 @@ def write_overview(
     positions: np.ndarray,
     title: str = "luojia map",
     grid: Densifiable | None = None,
+    carried: np.ndarray | None = None,
 ) -> Path:
     """Render the map and the path in plan (x-y, colour = height) and side view.
 
     With an occupancy ``grid`` (anything with ``to_dense()``), a third panel shows its
     horizontal slice at the default height of every picture
-    (:func:`luojia_map.export.slices.default_height`), the path over it.
+    (:func:`luojia_map.export.slices.default_height`), the path over it. ``carried`` marks
+    the poses of the stretches the IMU carried (report.json degeneracy.stretches): the
+    stretches are drawn over the path, where a surveyor should expect drift.
     """
     import matplotlib
 
@@ -110,10 +114,11 @@ def write_overview(
     traj = np.asarray(positions, dtype=float).reshape(-1, 3)
     fig = Figure(figsize=(20 if grid is not None else 14, 6.5), dpi=100, layout="constrained")
     axes = fig.subplots(1, 3 if grid is not None else 2)
-    _draw_top(fig, axes[0], pts, traj)
-    _draw_side(fig, axes[1], pts, traj)
+    drawn = _Path(traj, None if carried is None else np.asarray(carried, dtype=bool))
+    _draw_top(fig, axes[0], pts, drawn)
+    _draw_side(fig, axes[1], pts, drawn)
     if grid is not None:
-        _draw_occupancy_slice(axes[2], grid, traj)
+        _draw_occupancy_slice(axes[2], grid, drawn)
     if len(traj):  # one legend for the path drawn the same way in every view
         fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower left", ncol=3)
     fig.suptitle(f"{title}: {len(pts)} map points, {len(traj)} poses")
@@ -127,32 +132,48 @@ def _colorbar(fig: Figure, image: AxesImage, ax: Axes, label: str) -> None:
     fig.colorbar(image, ax=ax, label=label, location="bottom", shrink=0.8, aspect=35)
 
 
-def _draw_path(ax: Axes, traj: np.ndarray, i: int, j: int) -> None:
-    """The trajectory with its start and end marked (labels for the legend)."""
+@dataclass(frozen=True)
+class _Path:
+    """The trajectory to draw, and which of its poses the IMU carried (or None)."""
+
+    xyz: np.ndarray  # (N, 3)
+    carried: np.ndarray | None  # (N,) bool
+
+
+def _draw_path(ax: Axes, path: _Path, i: int, j: int) -> None:
+    """The trajectory with its start and end marked (labels for the legend), the stretches
+    the IMU carried over it."""
+    traj = path.xyz
     if not len(traj):
         return
     ax.plot(traj[:, i], traj[:, j], color="crimson", lw=1.2, label="trajectory")
+    if path.carried is not None and path.carried.any():
+        # NaN breaks the line between stretches
+        masked = np.where(path.carried[:, None], traj, np.nan)
+        ax.plot(masked[:, i], masked[:, j], color="orange", lw=3.0, alpha=0.8,
+                label="IMU carried it (the LiDAR could not fix it along the path)")  # fmt: skip
     ax.plot(traj[:1, i], traj[:1, j], "o", color="black", ms=5, label="start")
     ax.plot(traj[-1:, i], traj[-1:, j], "s", color="black", mfc="white", ms=5, label="end")
 
 
-def _draw_top(fig: Figure, ax: Axes, pts: np.ndarray, traj: np.ndarray) -> None:
+def _draw_top(fig: Figure, ax: Axes, pts: np.ndarray, path: _Path) -> None:
     """Plan view coloured by the highest point of each bin, with its colour bar."""
     if len(pts):
         img, ext = _binned(pts[:, 0], pts[:, 1], pts[:, 2])
         im = ax.imshow(img, origin="lower", extent=ext, cmap="viridis", interpolation="nearest")
         _colorbar(fig, im, ax, "height of the highest point, z [m]")
-    _draw_path(ax, traj, 0, 1)
-    _limit(ax, pts, traj, 0, 1)
+    _draw_path(ax, path, 0, 1)
+    _limit(ax, pts, path.xyz, 0, 1)
     ax.set_aspect("equal", adjustable="box")
     ax.set(xlabel="x [m]", ylabel="y [m]", title="top view (x-y), colour = height")
     ax.grid(alpha=0.3)
 
 
-def _draw_side(fig: Figure, ax: Axes, pts: np.ndarray, traj: np.ndarray) -> None:
+def _draw_side(fig: Figure, ax: Axes, pts: np.ndarray, path: _Path) -> None:
     """Side view along the map's longer horizontal axis, height stretched if the map is flat."""
     from matplotlib.colors import LogNorm
 
+    traj = path.xyz
     a = side_axis(pts, traj)
     name = "xy"[a]
     if len(pts):
@@ -161,7 +182,7 @@ def _draw_side(fig: Figure, ax: Axes, pts: np.ndarray, traj: np.ndarray) -> None
             img, origin="lower", extent=ext, cmap="magma_r", norm=LogNorm(), interpolation="nearest"
         )
         _colorbar(fig, im, ax, "map points per bin (log scale)")
-    _draw_path(ax, traj, a, 2)
+    _draw_path(ax, path, a, 2)
     (u0, u1), (z0, z1) = _limit(ax, pts, traj, a, 2)
     stretch = min(_MAX_EXAGGERATION, _SIDE_FILL * (u1 - u0) / max(z1 - z0, 1e-6))
     stretch = stretch if stretch >= 1.1 else 1.0  # a stretch too small to see is not made
@@ -181,11 +202,10 @@ def _limit(
     return lim_i, lim_j
 
 
-def _draw_occupancy_slice(ax: Axes, grid: Densifiable, traj: np.ndarray) -> None:
+def _draw_occupancy_slice(ax: Axes, grid: Densifiable, path: _Path) -> None:
     """The occupancy slice at the default height of every picture, the path on top."""
     from luojia_map.export.slices import draw_slice
 
     img = draw_slice(ax, grid.to_dense(), None, title=False)
-    if len(traj):
-        ax.plot(traj[:, 0], traj[:, 1], color="crimson", lw=1.0)
+    _draw_path(ax, path, 0, 1)
     ax.set_title(f"occupancy at z = {img.height:.2f} m (the layer the most rays crossed)")

@@ -526,8 +526,12 @@ def _write_outputs(
     if cfg.output.overview:
         from luojia_map.figures import write_overview
 
+        stamps = res.trajectory.stamps
+        carried = np.zeros(len(stamps), bool)
+        for st in report.odometry.degeneracy.stretches:
+            carried |= (stamps >= st.t_start) & (stamps <= st.t_end)
         writers["overview.png"] = lambda p: write_overview(
-            p, res.map_points, res.trajectory.positions, grid=grid
+            p, res.map_points, res.trajectory.positions, grid=grid, carried=carried
         )
     writers["report.json"] = lambda p: write_json_atomic(p, report.to_dict())
     scans = res.scans

@@ -160,12 +160,12 @@ def test_featureless_corridor_is_flagged_degenerate_and_imu_carries() -> None:
     assert deg.degenerate_scans >= 0.8 * res.odometry.scans
     assert deg.min_eig_pos_per_point is not None
     assert deg.min_eig_pos_per_point.median < 0.01  # along-axis information ~ 0
-    assert any("degenerate" in w for w in res.warnings)
+    assert deg.stretches and any("could not fix the position" in w for w in res.warnings)
     _, p = motion.pose(res.trajectory.stamps - 100.0)
     err = ate_rmse(res.trajectory.positions, p - p[0])
-    # The along-axis motion (about 4 m) comes from the IMU alone: measured 6.9 cm ATE over
-    # the 7 s with the guard removing that direction from every LiDAR update, 11.5 cm without
-    # it (the weak, edge-biased LiDAR information along the axis drags the pose).
-    assert err < 0.10, f"ATE {err * 100:.2f} cm"
+    # The along-axis motion (about 4 m) comes from the IMU alone: measured 1.1 cm ATE over
+    # the 7 s with the guard taking the walls' plane-fit noise out of that direction, 12.2 cm
+    # without it (the noise, summed over thousands of wall normals, drags the pose).
+    assert err < 0.03, f"ATE {err * 100:.2f} cm"
     x_travel = float(np.ptp(p[:, 0]))
     assert x_travel > 3.0 and err < 0.03 * x_travel

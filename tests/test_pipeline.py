@@ -138,6 +138,8 @@ def _assert_report_layout(rep: dict) -> None:
         "min_eig_hth",
         "min_eig_pos_per_point",
         "degenerate_scans",
+        "carried_scans",
+        "stretches",
     ]
     assert list(rep["degeneracy"]["min_eig_hth"]) == ["min", "p5", "median"]
     assert list(rep["timings_ms"]) == list(STAGES)

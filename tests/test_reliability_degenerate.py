@@ -222,7 +222,9 @@ def test_featureless_corridor_is_reported_degenerate(corridor) -> None:
     assert deg.degenerate_scans >= 80, deg  # the stretch past x ≈ 10 m, about 14 s
     assert deg.min_eig_pos_per_point is not None
     assert deg.min_eig_pos_per_point.min < cfg.estimator.degenerate_eig
-    assert any("degenerate" in w for w in res.warnings), res.warnings
+    # the middle stretch was carried by the IMU, and the run says so in one warning
+    assert deg.carried_scans >= 60 and deg.stretches, deg
+    assert any("could not fix the position" in w for w in res.warnings), res.warnings
 
 
 def _reported_axis(report: dict) -> np.ndarray | None:

@@ -14,7 +14,9 @@ from luojia_cli.common import console, make_progress
 
 @app.command("simulate")
 def simulate_command(
-    scene: Annotated[str, typer.Argument(help="Scene: lab, corridor or cave.")],
+    scene: Annotated[
+        str, typer.Argument(help="Scene: lab, corridor, cave, or mine (its layout follows --seed).")
+    ],
     out: Annotated[
         Path,
         typer.Option(
@@ -28,12 +30,23 @@ def simulate_command(
     duration: Annotated[
         float, typer.Option("--duration", help="Seconds, including the 2 s at rest.")
     ] = 30.0,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the noise, biases, dropouts.")] = 0,
+    seed: Annotated[
+        int,
+        typer.Option("--seed", help="Seed of the noise, biases, dropouts (and the mine's layout)."),
+    ] = 0,
+    laps: Annotated[
+        float | None,
+        typer.Option(
+            "--laps", help="Mine only: fly this many laps of its ring (sets the duration)."
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")] = False,
 ) -> None:
     """Simulate a MID-360 flight; writes FILE, FILE.gt.tum (ground truth) and FILE.scene.ply."""
-    from luojia_map.sim import check_request, simulate_to_file
+    from luojia_map.sim import check_request, laps_duration, simulate_to_file
 
+    if laps is not None:
+        duration = laps_duration(scene, profile, seed, laps)
     check_request(scene, out, profile, duration, force)  # fail fast, before the progress bar
     start = time.perf_counter()
     with make_progress("scans") as bar:

@@ -637,8 +637,8 @@ py::tuple accumulate(const Arr& pts, const Arr& normals, const Arr& offsets, con
         for (int u = 0; u < 6; ++u)
             for (int v = 0; v < u; ++v) hth[6 * u + v] = hth[6 * v + u];
     }
-    py::array_t<double> H({py::ssize_t(6), py::ssize_t(6)}), z(6), dirs({py::ssize_t(3), py::ssize_t(3)}),
-        eig(3), seen(3), tr(3), nz(3);
+    py::array_t<double> H({py::ssize_t(6), py::ssize_t(6)}), z(6),
+        dirs({py::ssize_t(3), py::ssize_t(3)}), eig(3), seen(3), tr(3), nz(3);
     std::copy(hth, hth + 36, H.mutable_data());
     std::copy(htz, htz + 6, z.mutable_data());
     std::copy(V, V + 9, dirs.mutable_data());

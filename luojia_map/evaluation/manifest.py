@@ -242,6 +242,10 @@ def load_manifest(path: PathLike) -> Suite:
     return suite
 
 
+#: Laps of a generated mine flight: the second lap revisits what the first mapped.
+MINE_LAPS = 2
+
+
 def synthetic_manifest_text(
     scenes: tuple[str, ...],
     profiles: tuple[str, ...],
@@ -269,6 +273,8 @@ def synthetic_manifest_text(
         for profile in profiles:
             for seed in seeds:
                 name = f"{scene}-{profile}-s{seed}"
+                # a mine flight is two laps of its ring (its length follows the seed)
+                laps = f", laps = {MINE_LAPS}" if scene == "mine" else ""
                 lines += [
                     "[[sequence]]",
                     f'name = "{name}"',
@@ -277,7 +283,7 @@ def synthetic_manifest_text(
                     'gt_format = "tum"',
                     'lidar_topic = "/livox/lidar"',
                     'imu_topic = "/livox/imu"',
-                    f'sim = {{ scene = "{scene}", profile = "{profile}", seed = {seed} }}',
+                    f'sim = {{ scene = "{scene}", profile = "{profile}", seed = {seed}{laps} }}',
                     "",
                 ]
     return "\n".join(lines)

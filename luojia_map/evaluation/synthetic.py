@@ -40,11 +40,14 @@ def make_synthetic(
 ) -> Path:
     """Simulate the suite into ``out_dir/synthetic/`` and write ``out_dir/synthetic.toml``.
 
+    Every sequence lasts ``duration`` s but the mine's, which fly two laps of their ring
+    (``laps`` in their ``sim`` entry: 210-330 s, as the seed draws the galleries' length).
+
     Sequences already on disk are kept unless ``force`` (so an interrupted generation
     continues where it stopped). ``progress(done, total, info)`` is called before a sequence
     is simulated (status "making") and after it is made or kept. Returns the manifest path.
     """
-    from luojia_map.sim import PROFILES, SCENES, sidecar_paths, simulate_to_file
+    from luojia_map.sim import PROFILES, SCENES, laps_duration, sidecar_paths, simulate_to_file
 
     scenes = tuple(scenes or SCENES)
     profiles = tuple(profiles or PROFILES)
@@ -85,12 +88,18 @@ def make_synthetic(
             if progress:
                 progress(k, total, {**info, "status": "making"})
             seq.path.parent.mkdir(parents=True, exist_ok=True)
+            sim = seq.sim
+            seconds = (
+                laps_duration(sim["scene"], sim["profile"], int(sim["seed"]), float(sim["laps"]))
+                if "laps" in sim
+                else duration
+            )
             simulate_to_file(
-                seq.sim["scene"],
+                sim["scene"],
                 seq.path,
-                profile=seq.sim["profile"],
-                duration=duration,
-                seed=int(seq.sim["seed"]),
+                profile=sim["profile"],
+                duration=seconds,
+                seed=int(sim["seed"]),
                 force=True,
             )
             info["status"] = "made"

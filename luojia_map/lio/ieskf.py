@@ -78,9 +78,8 @@ def propagate(
         e = np.zeros((0, 3))
         return x, P.copy(), Segments(t[:0], np.zeros((0, 3, 3)), e, e, e, e)
     gap = np.zeros(m, bool) if gap is None else np.asarray(gap, bool)
-    q = np.array(
-        [noise.gyro, noise.accel, noise.gyro_bias, noise.accel_bias, noise.gap_gyro, noise.gap_accel]
-    )
+    n = noise
+    q = np.array([n.gyro, n.accel, n.gyro_bias, n.accel_bias, n.gap_gyro, n.gap_accel])
     gyro, accel = np.asarray(gyro, float), np.asarray(accel, float)
     x.R, x.p, x.v, P, *seg = core.propagate(
         x.R, x.p, x.v, x.bg, x.ba, x.g, P, t, gyro, accel, q, gap
@@ -149,11 +148,12 @@ def iterated_update(
 
     Each iteration relinearises at x_j: δ = −K z_j − (I − K H) J⁻¹ (x_j ⊟ x̂), where J⁻¹
     maps the prior error to the tangent space at x_j (J_r of the rotation difference). Stops
-    when every pose component of δ (rad, m) is below ``eps`` right after a fresh data association
-    (FAST-LIO2: neighbours are searched again only once an iteration has converged, and the
-    loop ends when it converges with them). If the pose moved less than ``research_tol``
-    (rad / m, every component) since the last search, that search is trusted as final. Works for any state size n ≥ 6 whose first
-    six error components are [δθ, δp] (the LiDAR-only mode uses n = 6). With an
+    when every pose component of δ (rad, m) is below ``eps`` right after a fresh data
+    association (FAST-LIO2: neighbours are searched again only once an iteration has
+    converged, and the loop ends when it converges with them). If the pose moved less than
+    ``research_tol`` (rad / m, every component) since the last search, that search is trusted
+    as final. Works for any state size n ≥ 6 whose first six error components are [δθ, δp]
+    (the LiDAR-only mode uses n = 6). With an
     ``information_floor`` (6 variances: rotation, position), a linearisation whose model
     reports ``info["degenerate"]`` (a direction it could not see) has its information capped
     at that precision (:func:`capped_information`).

@@ -19,7 +19,7 @@ from luojia_map.sim.simulator import (
     simulate,
     simulate_to_file,
 )
-from luojia_map.sim.trajectory import PROFILES, Flight
+from luojia_map.sim.trajectory import PROFILES, Flight, laps_duration
 from luojia_map.types import format_tum
 
 __all__ = [
@@ -34,6 +34,7 @@ __all__ = [
     "check_request",
     "format_tum",
     "get_scene",
+    "laps_duration",
     "sidecar_paths",
     "simulate",
     "simulate_to_file",

@@ -330,10 +330,12 @@ def _cave_parts() -> list[_Part]:
 
 
 def _mine_parts(seed: int) -> list[_Part]:
+    """The mine level of ``seed`` as meshes (sim.mine draws its sizes and features)."""
     parts = []
     for kind, geo, albedo, shell in mine_parts_spec(mine_layout(seed)):
         if kind == "box":
-            mesh = _box(geo[:3], geo[3:], cell=1.0)
+            x0, y0, z0, x1, y1, z1 = geo
+            mesh = _box((x0, y0, z0), (x1, y1, z1), cell=1.0)
         else:
             x, y, r, z0, z1 = geo
             mesh = _cylinder(x, y, r, z0, z1)

@@ -25,6 +25,21 @@ from luojia_map.sim.scenes import CAVE_START_S, MINE_FLIGHT_HEIGHT, cave_centrel
 
 PROFILES = ("gentle", "aggressive")
 
+#: The mine flight's speed along the ring per profile (m/s).
+MINE_SPEED = {"gentle": 2.0, "aggressive": 3.0}
+
+
+def laps_duration(scene: str, profile: str, seed: int, laps: float, rest: float = 2.0) -> float:
+    """Seconds of recording for ``laps`` laps of the mine's ring (rest and ramp included)."""
+    if scene != "mine":
+        raise InputError(f"laps are a mine flight's measure, not the {scene}'s")
+    if profile not in PROFILES:
+        raise InputError(f"unknown profile {profile!r}; choose one of {', '.join(PROFILES)}")
+    if not laps > 0:
+        raise InputError(f"laps must be positive, got {laps}")
+    ramp_lag = 1.0  # the 2 s ramp covers 1 s of cruise
+    return rest + ramp_lag + laps * mine_layout(seed).lap / MINE_SPEED[profile] + 1.0
+
 
 @dataclass(frozen=True)
 class Sines:
@@ -208,15 +223,14 @@ class Flight:
             # Laps around the ring of galleries at a steady speed, weaving a little, looking
             # ahead along the path (yaw = the path's heading plus a wobble).
             self.ring = mine_layout(self.seed)
+            self.speed = MINE_SPEED[profile]
             if aggressive:
-                self.speed = 3.0
                 self.off_y = Sines((0.4, 0.1), (0.7, 1.9), (0.0, 0.0))
                 self.off_z = Sines((0.3,), (0.9,), (0.0,), const=MINE_FLIGHT_HEIGHT)
                 yaw = Sines((0.6, 0.2), (1.3, 2.9), (0.0, 0.0))
                 roll = Sines((0.12,), (1.7,), (0.0,))
                 pitch = Sines((0.12,), (2.1,), (0.0,))
             else:
-                self.speed = 2.0
                 self.off_y = Sines((0.25,), (0.3,), (0.0,))
                 self.off_z = Sines((0.2,), (0.4,), (0.0,), const=MINE_FLIGHT_HEIGHT)
                 yaw = Sines((0.15,), (0.35,), (0.0,))

@@ -25,10 +25,10 @@ def propagate(
     """The compiled ``propagate``: FAST-LIO2 T-RO 2022 §IV-B (eqs. 2-8), right perturbation.
 
     From the state (R0, p0, v0, biases, gravity) and covariance P at t[0], over the knots t
-    with the IMU values at them; ``noise`` holds the gyro, accel, gyro-bias, accel-bias, gap-rate and gap-accel
-    densities. Interval j uses the mean of its end samples, the exact rotation for a
-    constant rate and the specific force rotated at the mid-attitude; a gap interval holds
-    the rate at zero world acceleration. P ← F_x P F_xᵀ + F_w Q F_wᵀ interval by interval.
+    with the IMU values at them; ``noise`` holds the gyro, accel, gyro-bias, accel-bias,
+    gap-rate and gap-accel densities. Interval j uses the mean of its end samples, the exact
+    rotation for a constant rate and the specific force rotated at the mid-attitude; a gap
+    interval holds the rate at zero world acceleration. P ← F_x P F_xᵀ + F_w Q F_wᵀ interval by interval.
     Returns the end R, p, v, P and per interval its start R, p, v, its rate and world
     acceleration (the deskew segments).
     """

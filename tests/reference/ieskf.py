@@ -28,8 +28,8 @@ def propagate(
     with the IMU values at them; ``noise`` holds the gyro, accel, gyro-bias, accel-bias,
     gap-rate and gap-accel densities. Interval j uses the mean of its end samples, the exact
     rotation for a constant rate and the specific force rotated at the mid-attitude; a gap
-    interval holds the rate at zero world acceleration. P ← F_x P F_xᵀ + F_w Q F_wᵀ interval by interval.
-    Returns the end R, p, v, P and per interval its start R, p, v, its rate and world
+    interval holds the rate at zero world acceleration. P ← F_x P F_xᵀ + F_w Q F_wᵀ interval
+    by interval. Returns the end R, p, v, P and per interval its start R, p, v, its rate and world
     acceleration (the deskew segments).
     """
     t = np.asarray(t, dtype=float)

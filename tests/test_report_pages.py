@@ -162,6 +162,10 @@ def test_a_folder_of_an_earlier_version_gets_a_page(map_dir: Path, tmp_path: Pat
     shutil.copytree(map_dir, old)
     for name in (SCANS_CSV, MAP_PAGE, "config.toml", "occupancy.bt"):
         (old / name).unlink()
+    rep = json.loads((old / "report.json").read_text())
+    for key in ("stretches", "carried_scans"):  # an earlier release had no stretches
+        rep["degeneracy"].pop(key, None)
+    (old / "report.json").write_text(json.dumps(rep))
     assert run(["report", str(old)]) == 0
     html = (old / MAP_PAGE).read_text()
     assert set(_figures(html)) == {"fig-3d", "fig-timings", "fig-speed", "fig-imu"}

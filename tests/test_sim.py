@@ -228,7 +228,7 @@ def test_trajectories_keep_clearance(scene: str) -> None:
         assert sim.scene.signed_distance(head).min() >= 0.5, profile
 
 
-@pytest.mark.parametrize("scene", SCENES)
+@pytest.mark.parametrize("scene", [s for s in SCENES if s != "mine"])
 def test_profiles_speed_and_yaw_rate(scene: str) -> None:
     t = np.arange(0.0, 30.0, 0.01)
     agg = simulate(scene, "aggressive", duration=30.0).flight.state(t)
@@ -307,3 +307,22 @@ def test_bad_arguments() -> None:
         simulate("lab", "reckless")
     with pytest.raises(InputError, match="duration"):
         simulate("lab", duration=0.0)
+
+
+def test_mine_laps_fly_at_the_profiles_speed_around_the_ring() -> None:
+    """Gentle: 2 m/s (a survey of a mine level), aggressive 3 m/s with a yaw wobble; two
+    laps come back to the start, and the ring's corners are flown without a jerk in speed."""
+    from luojia_map.sim import laps_duration
+
+    for profile, v in (("gentle", 2.0), ("aggressive", 3.0)):
+        duration = laps_duration("mine", profile, 3, 2)
+        sim = simulate("mine", profile, duration=duration, seed=3)
+        t = np.arange(0.0, duration, 0.01)
+        st = sim.flight.state(t)
+        cruise = np.linalg.norm(st.v[(t > 5.0) & (t < duration - 2.0)], axis=1)
+        assert np.median(cruise) == pytest.approx(v, rel=0.02), profile
+        assert cruise.max() < 1.25 * v
+        # lateral acceleration in the corners: v²κ with the 1.6 m turn radius, bounded
+        assert np.linalg.norm(st.a, axis=1).max() < 2.0 * v * v / 1.6, profile
+        # after two laps the flight is back near where it started (the ring is closed)
+        assert np.linalg.norm(st.p[-1, :2] - st.p[0, :2]) < 3.0 * v, profile

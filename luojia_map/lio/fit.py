@@ -16,7 +16,7 @@ from luojia_map.config import MapConfig
 from luojia_map.lio.ieskf import UpdateResult, iterated_update
 from luojia_map.lio.imu_buffer import ImuGaps
 from luojia_map.lio.matching import Guard, PointToPlane, Visibility
-from luojia_map.lio.predictor import Predictor
+from luojia_map.lio.predictor import Mode, Predictor
 from luojia_map.lio.scan import undistort
 from luojia_map.lio.state import POS, NavState
 from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample
@@ -138,7 +138,8 @@ class ScanFitter:
             if first:
                 x_pred.p = np.zeros(3)  # the world origin is the first pose
         elif len(ds):
-            res, fit.visibility = self._update(x_pred, pred.P, ds, ds_cnt)
+            gated = predictor.mode is Mode.LIDAR_INERTIAL
+            res, fit.visibility = self._update(x_pred, pred.P, ds, ds_cnt, gated)
             fit.x, fit.P, fit.res = res.state, res.P, res
             fit.iterations, fit.n_res = res.iterations, res.num_residuals
             fit.score = float(res.info.get("inliers", 0.0))
@@ -146,7 +147,7 @@ class ScanFitter:
         return fit
 
     def _update(
-        self, x: NavState, P: np.ndarray, ds: np.ndarray, counts: np.ndarray
+        self, x: NavState, P: np.ndarray, ds: np.ndarray, counts: np.ndarray, gated: bool
     ) -> tuple[UpdateResult, Visibility | None]:
         """The iterated point-to-plane update of the predicted (x, P) with the centroids, and
         what the last linearisation saw along each direction."""
@@ -166,7 +167,7 @@ class ScanFitter:
             min_spread=es.min_spread,
             weights=_count_weights(counts, es.count_weight_cap) if es.count_weighting else None,
             plane_sigma=es.plane_sigma,
-            guard=self._guard(P),
+            guard=self._guard(P, gated),
         )
         res = iterated_update(
             x,
@@ -181,9 +182,10 @@ class ScanFitter:
         )
         return res, meas.visibility
 
-    def _guard(self, P: np.ndarray) -> Guard:
-        """The degeneracy guard (when on) and the covariance gate for a prior ``P``."""
+    def _guard(self, P: np.ndarray, gated: bool) -> Guard:
+        """The degeneracy guard (when on) and, when ``gated``, the covariance gate for the
+        prior ``P`` (only a propagated covariance: the LiDAR-only prior is a fixed guess)."""
         es = self._es
         align = es.alignment_min if es.degeneracy_guard else 0.0
-        pos_cov = P[POS, POS].copy() if es.gate_sigma > 0 else None
+        pos_cov = P[POS, POS].copy() if es.gate_sigma > 0 and gated else None
         return Guard(align, es.axis_points, es.weak_points, pos_cov, es.gate_sigma)

@@ -225,8 +225,8 @@ class Flight:
             self.ring = mine_layout(self.seed)
             self.speed = MINE_SPEED[profile]
             if aggressive:
-                self.off_y = Sines((0.4, 0.1), (0.7, 1.9), (0.0, 0.0))
-                self.off_z = Sines((0.3,), (0.9,), (0.0,), const=MINE_FLIGHT_HEIGHT)
+                self.off_y = Sines((0.3, 0.08), (0.7, 1.9), (0.0, 0.0))
+                self.off_z = Sines((0.25,), (0.9,), (0.0,), const=MINE_FLIGHT_HEIGHT)
                 yaw = Sines((0.6, 0.2), (1.3, 2.9), (0.0, 0.0))
                 roll = Sines((0.12,), (1.7,), (0.0,))
                 pitch = Sines((0.12,), (2.1,), (0.0,))

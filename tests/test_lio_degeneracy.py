@@ -222,9 +222,14 @@ def _run(msgs: list, guard: bool) -> tuple[LioOdometry, list, np.ndarray]:
     return odo, out, np.array(std_x)
 
 
-def test_mine_gallery_axis_carried_by_the_imu_with_an_honest_std(mine_flight) -> None:
-    sim, msgs = mine_flight
-    odo, out, _ = _run(msgs, guard=True)
+@pytest.fixture(scope="module")
+def guarded_run(mine_flight) -> tuple[LioOdometry, list, np.ndarray]:
+    return _run(mine_flight[1], guard=True)
+
+
+def test_mine_gallery_axis_carried_by_the_imu_with_an_honest_std(mine_flight, guarded_run) -> None:
+    sim, _ = mine_flight
+    odo, out, _ = guarded_run
     stamps = np.array([r.stamp for r in out])
     est = np.array([r.p for r in out])
     gt = sim.ground_truth(stamps).positions  # type: ignore[attr-defined]
@@ -246,12 +251,12 @@ def test_mine_gallery_axis_carried_by_the_imu_with_an_honest_std(mine_flight) ->
     assert err.max() < 0.3, err.max()
 
 
-def test_without_the_guard_the_walls_fake_a_fix_along_the_axis(mine_flight) -> None:
+def test_without_the_guard_the_walls_fake_a_fix_along_the_axis(mine_flight, guarded_run) -> None:
     """The same flight with the guard off: the side walls' noisy normals claim the axis to
     centimetres in the middle of the gallery, where nothing can fix it."""
     sim, msgs = mine_flight
     plain, out, std_plain = _run(msgs, guard=False)
-    _, gout, std_guarded = _run(msgs, guard=True)
+    _, gout, std_guarded = guarded_run
     t = np.array([r.stamp for r in out]) - sim.epoch  # type: ignore[attr-defined]
     mid = (t > 20.0) & (t < 22.0)
     assert mid.sum() > 10 and len(gout) == len(out)

@@ -43,15 +43,14 @@ def exploration_stats(
     - ``efficiency_build_m3_per_s`` = bbox volume / map-building time — the LUOJIA paper's
       Table 2 figure (89.30 m³ / 88.83 m³/s = 1.005 s).
     """
-    keys, lo = grid.known()
-    occ = lo >= 0
-    n_occ = int(occ.sum())
+    n_known, occ_keys = grid.known_summary()
+    n_occ = len(occ_keys)
     size, yaw, zmin = np.zeros(3), 0.0, float("nan")
     if n_occ:
-        c = (keys[occ] - KEY_OFFSET + 0.5) * grid.resolution
+        c = (occ_keys - KEY_OFFSET + 0.5) * grid.resolution
         size, yaw = site_box(c, grid.resolution)
         zmin = float(c[:, 2].min())
-    explored = len(keys) * grid.resolution**3
+    explored = n_known * grid.resolution**3
     bbox = float(np.prod(size))
 
     def _per(v: float, t: float) -> float:
@@ -69,7 +68,7 @@ def exploration_stats(
         "efficiency_flight_m3_per_s": _per(explored, flight_time_s),
         "efficiency_build_m3_per_s": _per(bbox, build_time_s),
         "occupied_cells": n_occ,
-        "free_cells": int(len(keys) - n_occ),
+        "free_cells": int(n_known - n_occ),
     }
 
 

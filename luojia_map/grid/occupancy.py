@@ -37,6 +37,7 @@ leaves a cell unknown, never wrong. The numpy reference of the caster is a test 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -53,6 +54,7 @@ PROB_HIT, PROB_MISS, CLAMP_MIN, CLAMP_MAX = 0.7, 0.4, 0.1192, 0.971
 _BB = 4  # block side = 2**_BB cells
 _BS = 1 << _BB
 _BLOCK_CELLS = _BS**3
+_CHUNK_BLOCKS = 64  # blocks read at a time by known()/to_dense() (262k cells)
 
 
 def logit(p: float) -> float:
@@ -261,12 +263,53 @@ class OccupancyGrid:
 
     # ------------------------------------------------------------------ queries
     def known(self) -> tuple[np.ndarray, np.ndarray]:
-        """Keys (M, 3) int64 and log-odds (M,) float32 of every known cell (block order)."""
-        pool = self._pool[: self._nblocks]
-        slot, local = np.nonzero(~np.isnan(pool))
-        base = unpack_keys(self._slot_bkey[slot]) << _BB
-        off = np.stack([local & (_BS - 1), (local >> _BB) & (_BS - 1), local >> 2 * _BB], axis=1)
-        return base + off, pool[slot, local]
+        """Keys (M, 3) int32 and log-odds (M,) float32 of every known cell (block order)."""
+        keys = np.empty((self.num_known, 3), np.int32)
+        lo = np.empty(self.num_known, np.float32)
+        at = 0
+        for k, v in self._known_chunks():
+            keys[at : at + len(v)], lo[at : at + len(v)] = k, v
+            at += len(v)
+        return keys[:at], lo[:at]
+
+    def known_summary(self) -> tuple[int, np.ndarray]:
+        """The number of known cells and the keys (K, 3) int32 of the occupied ones, without
+        gathering every known cell (the exploration figures need no more)."""
+        total, occupied = 0, []
+        for k, v in self._known_chunks():
+            total += len(v)
+            occupied.append(k[v >= 0])
+        return total, np.concatenate(occupied) if occupied else np.zeros((0, 3), np.int32)
+
+    def _known_chunks(
+        self, slots: np.ndarray | None = None
+    ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """The known cells a few blocks at a time (of the block ``slots`` given, else all): a
+        mine's millions of cells must not need a dozen (M, 3) int64 temporaries at once."""
+        slots = np.arange(self._nblocks) if slots is None else np.asarray(slots, np.int64)
+        for first in range(0, len(slots), _CHUNK_BLOCKS):
+            chunk = slots[first : first + _CHUNK_BLOCKS]
+            pool = self._pool[chunk]
+            slot, local = np.nonzero(~np.isnan(pool))
+            if not len(slot):
+                continue
+            base = unpack_keys(self._slot_bkey[chunk[slot]]) << _BB
+            off = np.stack([local & (_BS - 1), (local >> _BB) & (_BS - 1), local >> 2 * _BB], 1)
+            yield (base + off).astype(np.int32), pool[slot, local]
+
+    def known_by_subtree(self, depth: int) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        """The known cells grouped by their octree subtree at ``depth`` (≤ 12, so a block lies
+        in one): (the subtree's key prefix as a Morton-ordered index, keys, log-odds), in
+        Morton order. An OctoMap writer can then build one subtree at a time."""
+        from luojia_map.grid.octomap import morton
+
+        prefix = unpack_keys(self._slot_bkey[: self._nblocks]) >> (TREE_DEPTH - depth - _BB)
+        code = morton(prefix)
+        for c in np.unique(code):
+            parts = list(self._known_chunks(np.flatnonzero(code == c)))
+            if parts:
+                keys, lo = zip(*parts, strict=True)
+                yield int(c), np.concatenate(keys), np.concatenate(lo)
 
     def occupancy_of(self, points: np.ndarray) -> np.ndarray:
         """State (UNKNOWN/FREE/OCCUPIED) of the cells holding ``points`` (no allocation)."""
@@ -289,13 +332,16 @@ class OccupancyGrid:
 
     def to_dense(self) -> DenseGrid:
         """The known cells on a dense lattice aligned with the keys (origin = a cell corner)."""
-        keys, lo = self.known()
-        if len(keys) == 0:
+        kmin = np.full(3, np.iinfo(np.int32).max, np.int64)
+        kmax = np.full(3, np.iinfo(np.int32).min, np.int64)
+        for keys, _ in self._known_chunks():  # the box first, then the cells: no (M, 3) at once
+            kmin = np.minimum(kmin, keys.min(axis=0))
+            kmax = np.maximum(kmax, keys.max(axis=0))
+        if np.any(kmax < kmin):
             raise ValueError("the occupancy grid is empty")
-        kmin = keys.min(axis=0)
-        shape = tuple(keys.max(axis=0) - kmin + 1)
-        states = np.full(shape, UNKNOWN, np.int8)
-        idx = keys - kmin
-        states[idx[:, 0], idx[:, 1], idx[:, 2]] = np.where(lo >= 0, OCCUPIED, FREE)
+        states = np.full(tuple(int(v) for v in kmax - kmin + 1), UNKNOWN, np.int8)
+        for keys, lo in self._known_chunks():
+            idx = keys - kmin.astype(np.int32)
+            states[idx[:, 0], idx[:, 1], idx[:, 2]] = np.where(lo >= 0, OCCUPIED, FREE)
         origin = (kmin - KEY_OFFSET).astype(float) * self.resolution
         return DenseGrid(origin=origin, resolution=self.resolution, states=states)

@@ -21,6 +21,7 @@ node's padded code is its first descendant's and siblings sort by child index.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
@@ -96,7 +97,7 @@ def _build_tree(keys: np.ndarray, values: np.ndarray, prune: bool = True) -> lis
             collapse = (count == 8) & all_leaf & (vmin == vmax)
         group = np.repeat(np.arange(len(start)), count)
         keep = ~collapse[group]
-        inner_rank = np.cumsum(~collapse) - 1
+        inner_rank = (np.cumsum(~collapse) - 1).astype(np.int32)
         levels[depth] = _Level(m[keep], leaf[keep], v[keep], inner_rank[group[keep]])
         m, v, leaf = par[start], vmax, collapse
     levels[0] = _Level(m, np.zeros(len(m), bool), v, np.zeros(len(m), np.int64))
@@ -108,11 +109,13 @@ def _preorder(levels: list[_Level], inner_only: bool) -> tuple[np.ndarray, np.nd
     codes, depths, idx = [], [], []
     for d, lv in enumerate(levels):
         sel = np.flatnonzero(~lv.leaf) if inner_only else np.arange(len(lv.code))
-        codes.append(lv.code[sel] << (3 * (TREE_DEPTH - d)))
-        depths.append(np.full(len(sel), d, np.int64))
-        idx.append(sel)
-    code, depth, index = (np.concatenate(a) for a in (codes, depths, idx))
-    order = np.lexsort((depth, code))
+        # a node's code at full depth, then its depth: one sort key (48 + 5 bits) orders
+        # a parent before its children and siblings by code
+        codes.append(((lv.code[sel] << (3 * (TREE_DEPTH - d))) << 5) | d)
+        depths.append(np.full(len(sel), d, np.int8))
+        idx.append(sel.astype(np.int32))
+    key, depth, index = (np.concatenate(a) for a in (codes, depths, idx))
+    order = np.argsort(key, kind="stable")
     return depth[order], index[order]
 
 
@@ -139,13 +142,96 @@ def _header(first_line: str, size: int, res: float) -> bytes:
     return f"{first_line}\n{_COMMENT}id OcTree\nsize {size}\nres {res:g}\ndata\n".encode()
 
 
+#: The .bt writer builds the tree one subtree of this depth at a time (12.8 m cubes at
+#: 0.1 m): the arrays of a whole mine's 4 million cells at once peaked at 340 MB.
+_SUBTREE_DEPTH = 9
+
+
+@dataclass(frozen=True)
+class _Subtree:
+    """A node's part of a .bt: its 2-bit code as a child, its records, its node count."""
+
+    code: int  # 0 absent, CODE_FREE / CODE_OCC leaf, CODE_INNER
+    records: bytes
+    nodes: int
+
+
 def bt_bytes(source: OccupancyGrid | DenseGrid) -> bytes:
-    """The ``.bt`` file content of a grid (occupied: log-odds >= 0, free otherwise)."""
-    keys, lo, res = _cells_of(source)
-    if len(keys) == 0:
+    """The ``.bt`` file content of a grid (occupied: log-odds >= 0, free otherwise).
+
+    Built one depth-3 subtree at a time: a subtree's records are contiguous in pre-order,
+    so the file is the nodes above them, each record followed by its children's, with the
+    subtrees' records spliced in; eight equal leaf children are pruned to one leaf at every
+    depth but the root's children, as the whole-tree build would.
+    """
+    subtrees: dict[int, _Subtree] = {}
+    for sub, keys, lo in _cells_by_subtree(source):
+        state = np.where(lo >= 0, CODE_OCC, CODE_FREE).astype(np.int8)
+        del lo
+        levels = _build_tree(keys, state)
+        del keys, state
+        node = levels[_SUBTREE_DEPTH]
+        if node.leaf[0]:  # the whole subtree is one pruned leaf
+            subtrees[sub] = _Subtree(int(node.value[0]), b"", 1)
+            continue
+        total, recs = _bt_records(levels)
+        # its own records and nodes come after those of its ancestors (one per depth above)
+        subtrees[sub] = _Subtree(
+            CODE_INNER, recs[_SUBTREE_DEPTH:].tobytes(), total - _SUBTREE_DEPTH
+        )
+    if not subtrees:
         raise InputError("the map is empty: no known cells to write")
-    state = np.where(lo >= 0, CODE_OCC, CODE_FREE).astype(np.int64)
-    levels = _build_tree(keys, state)
+    root = _top_node(subtrees, sorted(subtrees), 0, 0)
+    return _header(BT_HEADER, root.nodes, source.resolution) + root.records
+
+
+def _top_node(
+    subtrees: dict[int, _Subtree], present: list[int], prefix: int, depth: int
+) -> _Subtree:
+    """The node above the subtrees with Morton ``prefix`` at ``depth`` (``present``: the
+    sorted subtree codes under it): its record and its children's, pruned where its
+    children may be (below the root's)."""
+    if depth == _SUBTREE_DEPTH:
+        return subtrees[prefix]
+    shift = 3 * (_SUBTREE_DEPTH - depth - 1)
+    kids = []
+    for i in range(8):
+        child = 8 * prefix + i
+        under = [c for c in present if c >> shift == child]
+        kids.append(_top_node(subtrees, under, child, depth + 1) if under else _Subtree(0, b"", 0))
+    codes = np.array([k.code for k in kids])
+    if not codes.any():
+        return _Subtree(0, b"", 0)
+    if depth >= 1 and (codes == codes[0]).all() and codes[0] in (CODE_FREE, CODE_OCC):
+        return _Subtree(int(codes[0]), b"", 1)  # eight equal leaves: one leaf
+    body = _record(codes) + b"".join(k.records for k in kids if k.code == CODE_INNER)
+    return _Subtree(CODE_INNER, body, 1 + sum(k.nodes for k in kids))
+
+
+def _record(child_codes: np.ndarray) -> bytes:
+    """One inner node's two bytes: child i's 2-bit code at bits 2(i mod 4) of byte i // 4."""
+    c = np.asarray(child_codes, np.int64)
+    b0 = c[0] | c[1] << 2 | c[2] << 4 | c[3] << 6
+    b1 = c[4] | c[5] << 2 | c[6] << 4 | c[7] << 6
+    return bytes([int(b0), int(b1)])
+
+
+def _cells_by_subtree(
+    source: OccupancyGrid | DenseGrid,
+) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """(Morton index of the depth-3 subtree, depth-16 keys, log-odds) of a grid's cells."""
+    if isinstance(source, OccupancyGrid):
+        yield from source.known_by_subtree(_SUBTREE_DEPTH)
+        return
+    keys, lo, _ = _cells_of(source)
+    sub = morton(keys >> (TREE_DEPTH - _SUBTREE_DEPTH))
+    for c in np.unique(sub):
+        sel = sub == c
+        yield int(c), keys[sel], lo[sel]
+
+
+def _bt_records(levels: list[_Level]) -> tuple[int, np.ndarray]:
+    """The node count and the (n, 2) uint8 records of the inner nodes, in pre-order."""
     n_inner = [int((~lv.leaf).sum()) for lv in levels]
     size = sum(len(lv.code) for lv in levels)
     # Two bytes per inner node, filled from its children's codes.
@@ -153,7 +239,7 @@ def bt_bytes(source: OccupancyGrid | DenseGrid) -> bytes:
     body = np.zeros(2 * offsets[-1], np.int64)
     for d in range(1, TREE_DEPTH + 1):
         lv = levels[d]
-        code = np.where(lv.leaf, lv.value, CODE_INNER)
+        code = np.where(lv.leaf, lv.value, CODE_INNER).astype(np.int64)
         slot = lv.code & 7
         pos = 2 * (offsets[d - 1] + lv.parent) + (slot >> 2)
         # each (byte, bit pair) gets one child, so a weighted bincount is an exact OR
@@ -168,8 +254,7 @@ def bt_bytes(source: OccupancyGrid | DenseGrid) -> bytes:
         sel = depth == d
         rank[sel] = np.searchsorted(np.flatnonzero(~levels[d].leaf), index[sel])
     rec = offsets[depth] + rank
-    data = np.stack([body[2 * rec], body[2 * rec + 1]], axis=1).astype(np.uint8)
-    return _header(BT_HEADER, size, res) + data.tobytes()
+    return size, np.stack([body[2 * rec], body[2 * rec + 1]], axis=1).astype(np.uint8)
 
 
 def ot_bytes(source: OccupancyGrid | DenseGrid) -> bytes:

@@ -19,6 +19,7 @@ class Scene(str, enum.Enum):
     lab = "lab"
     corridor = "corridor"
     cave = "cave"
+    mine = "mine"
 
 
 class Profile(str, enum.Enum):
@@ -35,11 +36,18 @@ class Profile(str, enum.Enum):
     examples=[
         "luojia simulate lab --out lab.bag",
         "luojia simulate cave --out cave.mcap --profile aggressive --duration 60 --seed 1",
+        "luojia simulate mine --out mine.bag --laps 2 --seed 3",
     ],
 )
 def simulate_command(
+    ctx: typer.Context,
     scene: Annotated[
-        Scene, typer.Argument(metavar="SCENE", help="The scene to fly in.", show_default=False)
+        Scene,
+        typer.Argument(
+            metavar="SCENE",
+            help="The scene to fly in (the mine's layout follows --seed).",
+            show_default=False,
+        ),
     ],
     out: Annotated[
         Path,
@@ -59,12 +67,26 @@ def simulate_command(
         ),
     ] = 30.0,
     seed: Annotated[
-        int, typer.Option("--seed", min=0, help="Seed of the noise, biases, dropouts.")
+        int,
+        typer.Option(
+            "--seed", min=0, help="Seed of the noise, biases, dropouts (and the mine's layout)."
+        ),
     ] = 0,
+    laps: Annotated[
+        float | None,
+        typer.Option(
+            "--laps",
+            callback=positive,
+            help="Mine only: fly this many laps of its ring (sets the duration; not with "
+            "--duration).",
+        ),
+    ] = None,
     force: Annotated[bool, flag("force", "Overwrite existing outputs.")] = False,
 ) -> None:
     from luojia_map.sim import check_request, simulate_to_file
 
+    if laps is not None:
+        duration = _laps_duration(ctx, scene, profile, seed, laps)
     check_request(scene.value, out, profile.value, duration, force)  # before any work
     start = time.perf_counter()
     with LiveProgress("scans") as bar:
@@ -88,3 +110,24 @@ def simulate_command(
         f"wrote {paths['recording']} ({duration:g} s simulated in {wall:.1f} s), "
         f"{paths['ground_truth']}, {paths['scene']}"
     )
+
+
+def _laps_duration(
+    ctx: typer.Context, scene: Scene, profile: Profile, seed: int, laps: float
+) -> float:
+    """The seconds ``--laps`` asks for, refused with --duration or beyond the longest flight."""
+    from luojia_map.errors import InputError
+    from luojia_map.sim import laps_duration
+
+    source = ctx.get_parameter_source("duration")  # typer vendors click: matched by name
+    if source is not None and source.name == "COMMANDLINE":
+        raise InputError("--laps sets the duration: give --laps or --duration, not both")
+    if scene is not Scene.mine:
+        raise InputError(f"--laps is a mine flight's measure, not the {scene.value}'s")
+    duration = laps_duration(scene.value, profile.value, seed, laps)
+    if duration > MAX_SIMULATED_S:
+        raise InputError(
+            f"--laps {laps:g} is {duration:.0f} s of flight, more than the "
+            f"{MAX_SIMULATED_S:.0f} s one run simulates"
+        )
+    return duration

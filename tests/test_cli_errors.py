@@ -165,6 +165,25 @@ def test_usage_errors_are_one_line_naming_the_option(
     assert tree(tmp_path) == set()
 
 
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["mine", "--laps", "1", "--duration", "60"], "--laps sets the duration"),
+        (["lab", "--laps", "1"], "--laps is a mine flight's measure, not the lab's"),
+        (["mine", "--laps", "1e6"], "more than the 3600 s one run simulates"),
+        (["mine", "--laps", "nan"], "'--laps': must be a finite number > 0, got nan"),
+        (["mine", "--laps", "0"], "'--laps': must be a finite number > 0"),
+    ],
+)
+def test_simulate_laps_refuses_what_it_cannot_fly(
+    args: list[str], expected: str, tmp_path: Path
+) -> None:
+    proc = luojia(["simulate", *args, "--out", "m.bag"], cwd=tmp_path)
+    assert proc.returncode == 2
+    assert expected in error_line(proc)
+    assert tree(tmp_path) == set()
+
+
 # ---------------------------------------------- item 6: conflicts refused, grammar right
 
 

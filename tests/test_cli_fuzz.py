@@ -135,7 +135,13 @@ SPECS: dict[str, Spec] = {
     ),
     "simulate": Spec(
         ["simulate", "lab", "--out", "s.bag", "--duration", "0.3"],
-        {"#0": "choice", "--out": "path", "--profile": "choice", "--duration": "number"},
+        {
+            "#0": "choice",
+            "--out": "path",
+            "--profile": "choice",
+            "--duration": "number",
+            "--laps": "number",
+        },
     ),
     "demo": Spec(
         ["demo", "--out", "d", "--duration", "4"],

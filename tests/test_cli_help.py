@@ -66,7 +66,7 @@ def test_flags_are_on_off_pairs() -> None:
         (["evaluate"], "<reference|estimate>"),
         (["export"], "<ply|pcd|las|laz|bt|ot|pgm|png>"),
         (["simulate"], "<gentle|aggressive>"),
-        (["simulate"], "<lab|corridor|cave>"),
+        (["simulate"], "<lab|corridor|cave|mine>"),
         (["eval"], "<local|dask>"),
         (["datasets", "make"], "<bag|mcap>"),
     ],

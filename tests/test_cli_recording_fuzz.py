@@ -184,7 +184,7 @@ def test_a_state_jump_beyond_the_imu_is_reinitialised_and_reported() -> None:
     nan = checked_fit(fit([np.nan, 0.0, 0.0]), prev, 0.1, imu, diag)
     assert np.isfinite(nan.x.p).all()
     assert diag.counts["state_jumps"] == 2
-    notes = diag.warnings(imu.mode)
+    notes = diag.warnings(imu.mode, [])
     assert len(notes) == 1 and "jumped 4 m in 0.100 s" in notes[0], notes
     # without an IMU the state has no velocity: only a blow-up counts
     lidar_only = ConstantVelocity(cfg)

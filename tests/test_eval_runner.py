@@ -269,7 +269,7 @@ def test_bad_inputs_give_one_line_errors_and_exit_2(tmp_path: Path, capsys) -> N
     calls = [
         (["eval", str(tmp_path / "none.toml")], "manifest not found"),
         (["eval", str(manifest), "--methods", "nope", "--out", str(tmp_path / "o")], "nope"),
-        (["evaluate", str(gt), str(gt), "--gt-format", "xyz"], "unknown trajectory format"),
+        (["evaluate", str(gt), str(gt), "--gt-format", "xyz"], "'--gt-format'"),
         (["datasets", "list", str(tmp_path / "none")], "no such folder"),
         (["datasets", "make", "synthetic", "--out", str(tmp_path), "--scenes", "moon"], "moon"),
     ]

@@ -95,11 +95,14 @@ def test_edge_cases_match() -> None:
     _insert_all(grids, o, np.array([[-0.35, -0.05, 0.65]], np.float32))  # float32 input
     pts = np.array([[3.05, 1.0, -2.0], [3.05, 1.0, -2.0], [0.0, 0.0, 0.0]])
     _insert_all(grids, o, pts[:, ::-1].copy()[:, ::-1])  # non-contiguous input
-    for g in grids:  # out of the key range: counted, raises, changes no cell
-        with pytest.raises(ValueError, match="cannot be keyed"):
-            g.insert_scan(np.array([3300.0, 0.0, 0.0]), np.array([[3270.0, 0.0, 0.0]]))
-    for g in grids[1:]:
-        assert_close(grids[0], g)
+    before = [(g.num_scans, g.num_points, g.num_updates) for g in grids]
+    # an origin beyond the ±3276.7 m keys: the scan is left out, no cell changes
+    _insert_all(grids, np.array([3300.0, 0.0, 0.0]), np.array([[3270.0, 0.0, 0.0]]))
+    assert [(g.num_scans, g.num_points, g.num_updates) for g in grids] == before
+    # returns beyond the keys are dropped, the rest of the scan goes in
+    far = np.array([[5000.0, 0.05, 0.05], [0.05, -1e9, 0.05], [1.05, 0.05, 0.05]])
+    _insert_all(grids, o, far)
+    assert [g.num_points for g in grids] == [n + 1 for _, n, _ in before]
 
 
 def test_simulated_lab_scans_match() -> None:

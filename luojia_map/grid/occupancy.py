@@ -224,20 +224,30 @@ class OccupancyGrid:
         space up to it (in the compiled caster, without the GIL).
         """
         o = np.asarray(origin, np.float64).reshape(3)
-        pts = np.asarray(points_world, np.float64).reshape(-1, 3)
-        # Beyond the 16-bit keys nothing can be stored: a diverged estimate's scan (or far
-        # returns) is left out, never an error that ends the run (issue 16).
-        reach = (KEY_OFFSET - 1) * self.resolution
-        if not np.isfinite(o).all() or np.abs(o).max() >= reach:
+        pts = self.keyable(o, points_world)
+        if pts is None:
             return
-        if (np.abs(pts) >= reach).any():
-            pts = pts[(np.abs(pts) < reach).all(axis=1)]
         cells = grid_core.cast_points(pts, o, self.max_range or 0.0, *self._cast_args())
         if cells.num_points == 0:
             return
         self.num_scans += 1
         self.num_points += cells.num_points
         self._apply(cells)
+
+    def keyable(self, origin: np.ndarray, points_world: np.ndarray) -> np.ndarray | None:
+        """The returns of a scan from ``origin`` that the 16-bit keys can hold, or None when
+        the origin itself is beyond them (or not finite).
+
+        Beyond the keys nothing can be stored: a diverged estimate's scan (or far returns) is
+        left out, never an error that ends the run (issue 16).
+        """
+        pts = np.asarray(points_world, np.float64).reshape(-1, 3)
+        reach = (KEY_OFFSET - 1) * self.resolution
+        if not np.isfinite(origin).all() or np.abs(origin).max() >= reach:
+            return None
+        if (np.abs(pts) >= reach).any():
+            pts = pts[(np.abs(pts) < reach).all(axis=1)]
+        return pts
 
     def _cast_args(self) -> tuple[float, float, float, np.ndarray]:
         return (

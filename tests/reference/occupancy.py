@@ -34,9 +34,11 @@ class ReferenceGrid(OccupancyGrid):
 
     def insert_scan(self, origin: np.ndarray, points_world: np.ndarray) -> None:
         o = np.asarray(origin, np.float64).reshape(3)
-        pts = np.asarray(points_world, np.float64).reshape(-1, 3)
-        pts = pts[np.isfinite(pts).all(axis=1)]
-        if len(pts) == 0 or not np.isfinite(o).all():
+        keyable = self.keyable(o, points_world)  # what the keys hold, as the compiled grid
+        if keyable is None:
+            return
+        pts = keyable[np.isfinite(keyable).all(axis=1)]
+        if len(pts) == 0:
             return
         self.num_scans += 1
         self.num_points += len(pts)
@@ -45,7 +47,6 @@ class ReferenceGrid(OccupancyGrid):
         far = rng > self.max_range if self.max_range is not None else np.zeros(len(pts), bool)
         ends = pts.copy()
         ends[far] = o + d[far] * (self.max_range / rng[far])[:, None]
-        self.keys_of(np.vstack([ends, o[None]]))  # range check before any state changes
         free, hits = self._scan_cells(o, ends, far)
         self._update(self._addresses(free), self.l_miss)
         self._update(self._addresses(hits), self.l_hit)

@@ -111,7 +111,7 @@ def test_map_ctrl_c_at_any_moment_leaves_nothing_half_done(lab_bag: Path, tmp_pa
 
 def test_ctrl_c_during_start_up_exits_130_without_traceback(tmp_path: Path) -> None:
     with CliRun(["map", str(tmp_path / "none.bag"), "--out", str(tmp_path / "o")]) as run:
-        time.sleep(0.1)  # python is up (its SIGINT handler is installed), imports running
+        run.wait_catches(signal.SIGINT)  # python is up, the CLI's imports are running
         run.interrupt_group(signal.SIGINT)
         code = run.finish(timeout=60)
     assert "Traceback" not in run.stderr, run.stderr[-1500:]

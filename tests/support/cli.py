@@ -119,6 +119,15 @@ class CliRun:
         self.wait_until(lambda: self.progress()[0] >= done, timeout, f"{done} items of progress")
         return self.progress()[0]
 
+    def wait_catches(self, sig: int, timeout: float = 60.0) -> None:
+        """Wait until the interpreter has installed its handler for ``sig`` (``SigCgt``).
+
+        Before that, a signal takes its default action (a SIGINT kills the process), which
+        no program can change; a test of start-up begins here, not after a fixed sleep
+        that a loaded machine can outlast.
+        """
+        self.wait_until(lambda: _catches(self.proc.pid, sig), timeout, f"a handler of {sig}")
+
     def send(self, sig: int) -> None:
         """Send ``sig`` to the luojia process itself (like ``kill -SIG pid``)."""
         self.proc.send_signal(sig)
@@ -200,6 +209,16 @@ def _peak_rss_kb(pid: int) -> int:
         return 0
     m = re.search(r"^VmHWM:\s+(\d+) kB", status, re.MULTILINE)
     return int(m.group(1)) if m else 0
+
+
+def _catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler installed for signal ``sig``."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    m = re.search(r"^SigCgt:\s+([0-9a-f]+)", status, re.MULTILINE)
+    return bool(m) and bool(int(m.group(1), 16) >> (sig - 1) & 1)
 
 
 def run_cli(args: list[str], timeout: float = 300.0, **kw: Any) -> tuple[int, CliRun]:

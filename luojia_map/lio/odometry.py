@@ -56,6 +56,9 @@ class ScanResult:
     min_eig: float  # λmin of the 6×6 HᵀH (nan when there was no update)
     min_eig_pos: float  # λmin of the translation block of HᵀH divided by the residual count
     timings_ms: dict[str, float] = field(default_factory=dict)
+    # the filter's 6×6 pose covariance at ``stamp``: [δθ (body, right), δp (world)] (the
+    # pose block of P; the loop closure's odometry edges are composed from it)
+    pose_cov: np.ndarray = field(default_factory=lambda: np.full((6, 6), np.nan))
 
 
 def _add_times(total: dict[str, float], more: dict[str, float]) -> None:
@@ -206,6 +209,7 @@ class LioOdometry:
             min_eig=min_eig,
             min_eig_pos=min_eig_pos,
             timings_ms=tm,
+            pose_cov=fit.P[:6, :6].copy(),
         )
 
     def _prepare(self, scan: LidarScan) -> PreparedScan | None:

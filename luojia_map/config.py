@@ -1,11 +1,11 @@
 """Every parameter of ``luojia map``, with defaults for the Livox MID-360 and its built-in IMU.
 
 The tree is ``MapConfig`` → sections (``preprocess``, ``imu``, ``estimator``, ``map``,
-``lidar_only``, ``occupancy``, ``output``). A TOML file may set any subset (a key it lacks,
-one added since it was written too, takes the default); ``to_toml()`` writes the full,
-effective configuration so a run can be repeated exactly. Defaults start from FAST-LIO2's
-``mid360`` config (Xu et al., T-RO 2022) and were then tuned for accuracy on indoor MID-360
-flights (0.2-0.3 m voxels instead of 0.5 m, see each field's comment).
+``lidar_only``, ``occupancy``, ``loop_closure``, ``output``). A TOML file may set any subset
+(a key it lacks, one added since it was written too, takes the default); ``to_toml()`` writes
+the full, effective configuration so a run can be repeated exactly. Defaults start from
+FAST-LIO2's ``mid360`` config (Xu et al., T-RO 2022) and were then tuned for accuracy on
+indoor MID-360 flights (0.2-0.3 m voxels instead of 0.5 m, see each field's comment).
 """
 
 from __future__ import annotations
@@ -157,6 +157,58 @@ class OccupancyConfig:
 
 
 @dataclass
+class LoopClosureConfig:
+    """Submaps, loop candidates, their verification and the pose graph (:mod:`luojia_map.loop`)."""
+
+    enabled: bool = True  # off: trajectory.tum is the filter's (``--no-loop-closure``)
+    submap_travel: float = 4.0  # m; a submap ends after this much travel ...
+    submap_time: float = 10.0  # s; ... or this long (hovering), whichever comes first
+    submap_voxel: float = 0.25  # m; centroid voxel of a submap's points (its own frame)
+    submap_range: float = 20.0  # m; returns farther from the scan's origin are not kept
+    min_loop_travel: float = 15.0  # m; a candidate lies this much travel back along the path
+    min_path_std: float = 0.02  # m; the graph path between two submaps must be this unsure
+    # (σ along its weakest axis) before a closure is searched: a closure adds nothing where
+    # the odometry already knows the relative pose better than a registration could
+    gate_chi2: float = 16.27  # Mahalanobis² gate on the relative position (χ²₃, 99.9 %)
+    place_radius: float = 5.0  # m; two submaps this close (anchors) are the same place
+    max_candidates: int = 6  # distinct places verified per query submap
+    icp_reach: float = 1.0  # m; a prior this sure (3σ) seeds ICP directly; wider: the
+    # place descriptor searches the gate for the starting pose
+    icp_reach_deg: float = 10.0  # deg; the same for the heading
+    min_overlap: float = 0.5  # share of the smaller submap's points matched after ICP
+    max_rmse: float = 0.06  # m; point-to-plane RMSE of the matched points
+    min_constraint: float = 0.05  # λmin of the fit's translation information per matched
+    # point: below it the two submaps slide along a direction (a plain gallery): rejected
+    ambiguity: float = 0.85  # a second place scoring this share of the best one is
+    # registered too, and if both fit the closure is refused as ambiguous
+    place_keep: float = 0.8  # places the descriptor scores below this share of the query's
+    # best place are not registered
+    correlation_length: float = 1.0  # m; residuals this close are one independent error
+    # (the registration covariance counts one per occupied cell of this size)
+    closure_floor: float = 0.01  # m; systematic error of a submap registration, added to its
+    # covariance (and this over submap_range, in rad, to the rotation)
+    prune_chi2: float = 22.46  # line process: a loop edge whose χ² after optimisation
+    # exceeds this (χ²₆, 99.9 %) is pruned
+
+    def positive(self) -> dict[str, float]:
+        """The settings that must be above zero (the rest may be 0: a test turned off)."""
+        names = (
+            "submap_travel",
+            "submap_time",
+            "submap_voxel",
+            "submap_range",
+            "gate_chi2",
+            "place_radius",
+            "max_candidates",
+            "icp_reach",
+            "icp_reach_deg",
+            "correlation_length",
+            "prune_chi2",
+        )
+        return {name: getattr(self, name) for name in names}
+
+
+@dataclass
 class OutputConfig:
     overview: bool = True  # write overview.png
 
@@ -171,6 +223,7 @@ class MapConfig:
     map: MapSectionConfig = field(default_factory=MapSectionConfig)
     lidar_only: LidarOnlyConfig = field(default_factory=LidarOnlyConfig)
     occupancy: OccupancyConfig = field(default_factory=OccupancyConfig)
+    loop_closure: LoopClosureConfig = field(default_factory=LoopClosureConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     #: What loading the configuration has to tell the run (retired keys it ignored);
     #: ``luojia map`` puts these in report.json's ``warnings``. Not a setting: not written.
@@ -249,6 +302,7 @@ class MapConfig:
             "imu.max_scan_lag": self.imu.max_scan_lag,
             "imu.min_init_samples": self.imu.min_init_samples,
             "occupancy.queue_depth": self.occupancy.queue_depth,
+            **{f"loop_closure.{k}": v for k, v in self.loop_closure.positive().items()},
         }
         if not 3 <= self.estimator.num_neighbors <= 32:  # a plane needs 3; the k-NN core ≤ 32
             raise ConfigError("config key 'estimator.num_neighbors' must be in 3..32")

@@ -1,0 +1,53 @@
+"""What ``luojia map`` takes from the loop closure: the trajectory, map and grid to write.
+
+:func:`close_loops` runs the stage's :meth:`~luojia_map.loop.stage.LoopClosure.finish` and,
+when the graph moved the poses, rebuilds the thinned map and the grid from the kept scans
+(:mod:`.rebuild`); otherwise the filter's outputs stand unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from luojia_map.config import MapConfig
+from luojia_map.loop.rebuild import rebuild
+from luojia_map.loop.report import LoopClosureReport
+from luojia_map.loop.stage import LoopClosure
+from luojia_map.types import Trajectory
+
+
+@dataclass
+class Closed:
+    """The loop closure's outputs; ``None`` fields keep what the filter made."""
+
+    report: LoopClosureReport
+    trajectory: Trajectory | None = None
+    map_points: np.ndarray | None = None
+    map_intensity: np.ndarray | None = None
+    occupancy: Any = None  # the rebuilt grid builder
+    segments: np.ndarray | None = None  # (K, 2, 3) accepted closures, for overview.png
+
+
+def close_loops(
+    stage: LoopClosure, filtered: Trajectory, cfg: MapConfig, *, grid: bool, interrupted: bool
+) -> Closed:
+    """Close the run's loops; rebuild the map (and, with ``grid``, the grid) if poses moved.
+
+    An interrupted run is left as the filter made it: the user asked for the outputs now.
+    """
+    if interrupted:
+        return Closed(LoopClosureReport(enabled=True, skipped="interrupted"))
+    outcome = stage.finish()
+    if not outcome.moved:
+        return Closed(outcome.report, segments=outcome.segments)
+    closed = Closed(
+        outcome.report, trajectory=outcome.trajectory(filtered.meta), segments=outcome.segments
+    )
+    if stage.spool is not None:
+        built = rebuild(stage.spool, outcome.poses, cfg, grid)
+        closed.map_points, closed.map_intensity = built.points, built.intensity
+        closed.occupancy = built.occupancy
+    return closed

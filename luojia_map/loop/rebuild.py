@@ -1,0 +1,102 @@
+"""``map.ply`` and ``occupancy.bt`` again, from kept scans placed at the optimised poses.
+
+The thinned map and the grid are built while the filter runs, at its poses; once the loop
+closure moves those poses, both are rebuilt by the same rules (each scan voxelised at
+``preprocess.scan_voxel`` into a fresh :class:`~luojia_map.mapping.voxel_map.VoxelMap`, each
+deskewed scan ray-cast into a fresh grid). The scans are kept in a :class:`ScanSpool`, a
+temporary file of their deskewed points in the body frame (16 bytes a point, about 96 MB a
+minute of MID-360 flight at the default ``every_nth``, on disk, never in memory), deleted
+when the run ends. Runs without an accepted closure never read it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from luojia_map.config import MapConfig
+from luojia_map.mapping.voxel_map import get_voxel_map, voxel_downsample
+
+
+class ScanSpool:
+    """Every scan's deskewed points (IMU body frame), intensities and LiDAR origin, on disk."""
+
+    def __init__(self, folder: str | os.PathLike[str] | None = None) -> None:
+        self._dir = Path(tempfile.mkdtemp(prefix=".luojia-scans-", dir=folder))
+        self._file = open(self._dir / "scans.bin", "wb+")
+        self._index: list[tuple[int, int, np.ndarray]] = []  # byte offset, points, origin
+        self._offset = 0
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def append(
+        self,
+        R: np.ndarray,
+        p: np.ndarray,
+        origin: np.ndarray,
+        points_world: np.ndarray,
+        intensity: np.ndarray,
+    ) -> None:
+        """Keep one scan, given at the filter's pose (R, p)."""
+        pts = np.asarray(points_world, float).reshape(-1, 3)
+        body = ((pts - p) @ R).astype(np.float32)
+        inten = np.asarray(intensity, np.float32).reshape(-1)[: len(body)]
+        self._file.write(body.tobytes())
+        self._file.write(inten.tobytes())
+        self._index.append((self._offset, len(body), R.T @ (np.asarray(origin, float) - p)))
+        self._offset += body.nbytes + inten.nbytes
+
+    def scans(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """(origin, points, intensity) of every scan in the body frame, in order."""
+        self._file.flush()
+        for offset, n, origin in self._index:
+            self._file.seek(offset)
+            raw = self._file.read(16 * n)
+            pts = np.frombuffer(raw, np.float32, 3 * n).reshape(n, 3)
+            inten = np.frombuffer(raw, np.float32, n, offset=12 * n)
+            yield origin, pts, inten
+        self._file.seek(0, os.SEEK_END)
+
+    def close(self) -> None:
+        self._file.close()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+
+@dataclass
+class Rebuilt:
+    """The thinned map and (when asked for) the occupancy builder at the new poses."""
+
+    points: np.ndarray
+    intensity: np.ndarray
+    occupancy: Any  # a TimedOccupancy, or None
+
+
+def rebuild(spool: ScanSpool, poses: np.ndarray, cfg: MapConfig, grid: bool) -> Rebuilt:
+    """Place every spooled scan at ``poses`` (N, 4, 4) and build the map (and grid) anew."""
+    vmap = get_voxel_map(cfg.map)
+    occupancy = None
+    if grid:
+        from luojia_map.grid import get_occupancy_builder
+
+        occupancy = get_occupancy_builder(cfg.occupancy)
+    for T, (origin_b, pts, inten) in zip(poses, spool.scans(), strict=True):
+        R, p = T[:3, :3], T[:3, 3]
+        origin = R @ origin_b + p
+        if len(pts):
+            ds, ds_int = voxel_downsample(
+                pts.astype(float), cfg.preprocess.scan_voxel, inten.astype(float)
+            )
+            vmap.insert(ds @ R.T + p, ds_int)
+            if occupancy is not None:
+                occupancy.insert_scan(origin, (pts @ R.T + p).astype(np.float32))
+        vmap.follow(origin)
+    points, intensity = vmap.all_points()
+    return Rebuilt(points, intensity, occupancy)

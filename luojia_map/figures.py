@@ -94,12 +94,14 @@ def write_overview(
     positions: np.ndarray,
     title: str = "luojia map",
     grid: Densifiable | None = None,
+    closures: np.ndarray | None = None,
 ) -> Path:
     """Render the map and the path in plan (x-y, colour = height) and side view.
 
     With an occupancy ``grid`` (anything with ``to_dense()``), a third panel shows its
     horizontal slice at the default height of every picture
-    (:func:`luojia_map.export.slices.default_height`), the path over it.
+    (:func:`luojia_map.export.slices.default_height`), the path over it. ``closures``
+    (K, 2, 3), the two ends of each accepted loop closure, are drawn on the top view.
     """
     import matplotlib
 
@@ -111,6 +113,8 @@ def write_overview(
     fig = Figure(figsize=(20 if grid is not None else 14, 6.5), dpi=100, layout="constrained")
     axes = fig.subplots(1, 3 if grid is not None else 2)
     _draw_top(fig, axes[0], pts, traj)
+    if closures is not None and len(closures):
+        _draw_closures(axes[0], np.asarray(closures, dtype=float).reshape(-1, 2, 3))
     _draw_side(fig, axes[1], pts, traj)
     if grid is not None:
         _draw_occupancy_slice(axes[2], grid, traj)
@@ -134,6 +138,14 @@ def _draw_path(ax: Axes, traj: np.ndarray, i: int, j: int) -> None:
     ax.plot(traj[:, i], traj[:, j], color="crimson", lw=1.2, label="trajectory")
     ax.plot(traj[:1, i], traj[:1, j], "o", color="black", ms=5, label="start")
     ax.plot(traj[-1:, i], traj[-1:, j], "s", color="black", mfc="white", ms=5, label="end")
+
+
+def _draw_closures(ax: Axes, ends: np.ndarray) -> None:
+    """Each loop closure as a line between the two visits (one legend entry for all)."""
+    for k, (a, b) in enumerate(ends):
+        label = f"loop closures ({len(ends)})" if k == 0 else None
+        xs, ys = [a[0], b[0]], [a[1], b[1]]
+        ax.plot(xs, ys, color="deepskyblue", lw=1.5, marker="o", ms=3, label=label)
 
 
 def _draw_top(fig: Figure, ax: Axes, pts: np.ndarray, traj: np.ndarray) -> None:

@@ -1,21 +1,25 @@
 """The map report: the typed facts of one run and their ``report.json`` form.
 
 :class:`OdometryReport` is what the estimator made of a stream; :class:`MapReport` adds the
-run around it (its wall time, the input, the exploration figures) and is built once, when
-all of those are known. :meth:`MapReport.to_dict` is the ``report.json`` contract: every key
-the README lists, in the order and with the value types of earlier releases.
+run around it (its wall time, the input, the exploration figures, the loop closure) and is
+built once, when all of those are known. :meth:`MapReport.to_dict` is the ``report.json``
+contract: every key the README lists, in the order and with the value types of earlier
+releases.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from luojia_map.lio.init import InitResult
 from luojia_map.lio.state import NavState
+
+if TYPE_CHECKING:
+    from luojia_map.loop.report import LoopClosureReport
 
 
 @dataclass(frozen=True)
@@ -178,6 +182,7 @@ class MapReport:
     wall_s: float  # the whole run (reading included for ``luojia map``)
     input: InputReport | None = None
     exploration: dict[str, Any] | None = None  # the occupancy grid's figures
+    loop_closure: LoopClosureReport | None = None  # the pose graph (luojia_map.loop)
 
     @property
     def scans_per_s(self) -> float:
@@ -213,4 +218,6 @@ class MapReport:
             out["input"] = dataclasses.asdict(self.input)
         if self.exploration is not None:
             out["exploration"] = dict(self.exploration)
+        if self.loop_closure is not None:
+            out["loop_closure"] = self.loop_closure.to_dict()
         return out

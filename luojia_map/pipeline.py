@@ -3,23 +3,28 @@
 :func:`run_odometry` drives the streaming estimator (:mod:`luojia_map.lio.odometry`) over a
 :class:`MessageSource`: a :class:`~luojia_map.io.Recording`, or a time-ordered iterable of
 messages wrapped by :meth:`MessageStream.of` (tests feed the simulator directly);
-:func:`run_mapping` adds files: it opens the recording, locks the output folder, and writes
-``trajectory.tum``, ``map.ply``, ``report.json`` (a :class:`~luojia_map.map_report.MapReport`
+:func:`run_mapping` adds files: it opens the recording, locks the output folder, closes the
+run's loops (:mod:`luojia_map.loop`, unless ``loop_closure.enabled`` is off: then the
+filter's poses stand) and writes ``trajectory.tum`` (the optimised poses), ``odometry.tum``
+(the filter's), ``map.ply``, ``report.json`` (a :class:`~luojia_map.map_report.MapReport`
 built once the run is over), ``config.toml``, ``overview.png``, ``scans.csv`` (one row per
 scan) and ``report.html`` (:mod:`luojia_map.report`) atomically. A Ctrl-C (or SIGTERM,
 which the CLI turns into one) stops the scan loop, the outputs for the scans done so far are
-written with ``"interrupted": true``, and :class:`~luojia_map.errors.Interrupted` is raised.
+written with ``"interrupted": true`` (the filter's poses, no loop closure), and
+:class:`~luojia_map.errors.Interrupted` is raised.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
 import os
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -41,8 +46,13 @@ from luojia_map.outputs import OutputDir, signals_deferred, write_json_atomic, w
 from luojia_map.report.scans import ScanSeries
 from luojia_map.types import ImuSample, LidarScan, Trajectory, format_tum
 
+if TYPE_CHECKING:
+    from luojia_map.loop.outputs import Closed
+    from luojia_map.loop.stage import LoopClosure
+
 OUTPUT_NAMES = (
     "trajectory.tum",
+    "odometry.tum",
     "map.ply",
     "occupancy.bt",
     "report.json",
@@ -120,6 +130,7 @@ class OdometryResult:
     map_intensity: np.ndarray
     report: MapReport  # over the scan loop's wall time; no input or exploration
     scans: ScanSeries | None = None  # each scan's figures (scans.csv)
+    filter_trajectory: Trajectory | None = None  # the filter's, when loop closure moved it
 
     @property
     def odometry(self) -> OdometryReport:
@@ -347,7 +358,7 @@ def run_mapping(
     out = Path(out_dir) if out_dir is not None else default_out_dir(input_path)
     occupancy = _occupancy_builder(cfg) if grid_builder is None else None
     t_start = time.perf_counter()
-    with OutputDir(out, OUTPUT_NAMES, force=force) as od:
+    with OutputDir(out, OUTPUT_NAMES, force=force) as od, _loop_stage(cfg, od.path) as loop:
         with open_recording(
             input_path, lidar_topic=lidar_topic, imu_topic=imu_topic, imu_units=cfg.imu.units
         ) as rec:
@@ -365,6 +376,7 @@ def run_mapping(
                     grid_builder=grid_builder or background,
                     progress=progress,
                     keep_partial_on_interrupt=True,
+                    on_scan=loop.add if loop is not None else None,
                 )
             finally:
                 if background is not None:
@@ -382,22 +394,80 @@ def run_mapping(
             if res.interrupted:  # nothing to save: keep whatever the folder held before
                 raise Interrupted("interrupted before the first scan; nothing written")
             raise RecordingError(f"{input_path}: no LiDAR scan could be processed")
+        closed = _close_loops(loop, res, cfg, grid=occupancy is not None)
+        res, occupancy = _with_closures(res, closed, occupancy)
         wall = time.perf_counter() - t_start  # the whole run, reading included
         report = MapReport(
             res.odometry,
             wall_s=wall,
             input=info,
             exploration=_exploration(occupancy, background, res.odometry.duration_s, wall),
+            loop_closure=closed.report,
         )
         # The first Ctrl-C asked for these files, and a run that got this far is complete:
         # a press while saving is dropped rather than leave a half-written set.
         with signals_deferred(redeliver=False):
-            paths = _write_outputs(od, res, report, cfg, occupancy)
+            paths = _write_outputs(od, res, report, cfg, occupancy, closed.segments)
     if res.interrupted:
         raise Interrupted(
             f"interrupted after {report.odometry.scans} scans; partial outputs written to {out}"
         )
+    if closed.report.skipped == "interrupted":
+        raise Interrupted(f"interrupted while closing loops; the filter's outputs written to {out}")
     return MapResult(out_dir=out, paths=paths, report=report, trajectory=res.trajectory)
+
+
+@contextlib.contextmanager
+def _loop_stage(cfg: MapConfig, folder: Path) -> Iterator[LoopClosure | None]:
+    """The loop closure stage with its scan spool in ``folder`` (None when it is off)."""
+    if not cfg.loop_closure.enabled:
+        yield None
+        return
+    from luojia_map.loop.rebuild import ScanSpool
+    from luojia_map.loop.stage import LoopClosure
+
+    spool = ScanSpool(folder)
+    try:
+        yield LoopClosure(cfg.loop_closure, spool)
+    finally:
+        spool.close()
+
+
+def _close_loops(
+    loop: LoopClosure | None, res: OdometryResult, cfg: MapConfig, grid: bool
+) -> Closed:
+    """The loop closure stage's outputs (a disabled report when it is off).
+
+    A Ctrl-C while it runs leaves the filter's outputs, written as usual, and the run then
+    ends as interrupted (``loop_closure.skipped``: "interrupted").
+    """
+    from luojia_map.loop.outputs import Closed, close_loops
+    from luojia_map.loop.report import LoopClosureReport
+
+    if loop is None:
+        return Closed(LoopClosureReport(enabled=False))
+    try:
+        return close_loops(loop, res.trajectory, cfg, grid=grid, interrupted=res.interrupted)
+    except KeyboardInterrupt:
+        return Closed(LoopClosureReport(enabled=True, skipped="interrupted"))
+
+
+def _with_closures(
+    res: OdometryResult, closed: Closed, occupancy: Any
+) -> tuple[OdometryResult, Any]:
+    """The run's result at the optimised poses (the filter's kept for odometry.tum)."""
+    if closed.trajectory is None:
+        return res, occupancy
+    res = dataclasses.replace(res, trajectory=closed.trajectory, filter_trajectory=res.trajectory)
+    if closed.map_points is not None and closed.map_intensity is not None:
+        odometry = dataclasses.replace(res.odometry, map_points=len(closed.map_points))
+        res = dataclasses.replace(
+            res,
+            map_points=closed.map_points,
+            map_intensity=closed.map_intensity,
+            report=dataclasses.replace(res.report, odometry=odometry),
+        )
+    return res, closed.occupancy if closed.occupancy is not None else occupancy
 
 
 def _exploration(
@@ -498,7 +568,12 @@ def _write_page(
 
 
 def _write_outputs(
-    od: OutputDir, res: OdometryResult, report: MapReport, cfg: MapConfig, occupancy: Any
+    od: OutputDir,
+    res: OdometryResult,
+    report: MapReport,
+    cfg: MapConfig,
+    occupancy: Any,
+    closures: np.ndarray | None = None,
 ) -> dict[str, Path]:
     """Write every output under a staged name, then rename the whole set into place.
 
@@ -510,6 +585,9 @@ def _write_outputs(
     grid = occupancy.grid if occupancy is not None and occupancy.grid.num_known > 0 else None
     writers: dict[str, Callable[[Path], object]] = {
         "trajectory.tum": lambda p: write_text_atomic(p, format_tum(res.trajectory)),
+        "odometry.tum": lambda p: write_text_atomic(
+            p, format_tum(res.filter_trajectory or res.trajectory)
+        ),
         "map.ply": lambda p: clouds.write_ply(
             p, res.map_points, res.map_intensity, allow_empty=True
         ),
@@ -523,7 +601,7 @@ def _write_outputs(
         from luojia_map.figures import write_overview
 
         writers["overview.png"] = lambda p: write_overview(
-            p, res.map_points, res.trajectory.positions, grid=grid
+            p, res.map_points, res.trajectory.positions, grid=grid, closures=closures
         )
     writers["report.json"] = lambda p: write_json_atomic(p, report.to_dict())
     scans = res.scans

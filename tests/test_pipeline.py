@@ -111,6 +111,7 @@ REPORT_KEYS = {
     "final_state": dict,
     "input": dict,
     "exploration": dict,
+    "loop_closure": dict,
 }
 INIT_KEYS = [
     "gravity",

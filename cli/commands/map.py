@@ -36,12 +36,25 @@ def map_command(
         bool, typer.Option("--no-imu", help="LiDAR-only (constant-velocity) odometry.")
     ] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")] = False,
+    no_loop_closure: Annotated[
+        bool,
+        typer.Option(
+            "--no-loop-closure",
+            help="Keep the filter's trajectory: no submaps, no pose graph (on by default).",
+        ),
+    ] = False,
 ) -> None:
-    """Estimate the trajectory and build the thinned map (trajectory.tum, map.ply, report.json)."""
+    """Estimate the trajectory and build the thinned map (trajectory.tum, map.ply, report.json).
+
+    Loop closure is on by default: trajectory.tum, map.ply and occupancy.bt are then at the
+    pose graph's optimised poses and odometry.tum keeps the filter's.
+    """
     from luojia_map.config import MapConfig
     from luojia_map.pipeline import run_mapping
 
     cfg = MapConfig.from_toml(config) if config is not None else MapConfig()
+    if no_loop_closure:
+        cfg = cfg.with_overrides({"loop_closure": {"enabled": False}})
     with make_progress("scans") as bar:
         task = bar.add_task("mapping", total=None, rate="")
 
@@ -72,5 +85,13 @@ def map_command(
         highlight=False,
         soft_wrap=True,
     )
+    loops = rep.loop_closure
+    if loops is not None and loops.enabled and loops.skipped is None:
+        console.print(
+            f"loop closure: {len(loops.accepted)} closures accepted ({loops.rejected} refused) "
+            f"over {loops.submaps} submaps, largest correction {loops.max_correction_m:.2f} m",
+            highlight=False,
+            soft_wrap=True,
+        )
     for w in odo.warnings:
         console.print(f"[yellow]warning:[/yellow] {w}", highlight=False)

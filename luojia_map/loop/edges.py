@@ -4,9 +4,9 @@ The filter's pose covariance P is its uncertainty *relative to its own map*, and
 things. Where the scans fix the pose, P settles at the registration noise R, independent from
 scan to scan: two anchors differ by two such errors. Where the scans cannot fix a direction
 (a gallery's axis, issue 12), the IMU carries it and P grows by the drift W it accumulates,
-which later scans inherit. Modelling ``P_k = R + W_k`` with R the run's typical P (the scan
-of median position variance) and ``W_k = (P_k − R)₊``, the relative pose of anchors a and b
-has the world-frame covariance
+which later scans inherit. Modelling ``P_k = R + W_k`` with R the noise of the best-fixed
+scans (per world axis, the 10th percentile of the run's variances) and ``W_k = (P_k − R)₊``,
+the relative pose of anchors a and b has the world-frame covariance
 
     Σ_ab = |W_b − W_a| + 2·R,
 
@@ -27,6 +27,8 @@ from luojia_map.geometry import invert_pose
 from luojia_map.loop.se3 import filter_to_world, psd_part, sym_abs, transport
 from luojia_map.loop.submaps import ScanTrack, Submap
 
+_NOISE_PERCENTILE = 10.0
+
 
 @dataclass(frozen=True)
 class Edge:
@@ -46,16 +48,19 @@ class Edge:
 
 
 def registration_noise(track: ScanTrack) -> np.ndarray:
-    """R: the world-frame pose covariance of the scan with the median position variance."""
+    """R: per axis (world frame), the 10th percentile of the filter's pose variance.
+
+    A low percentile, not the median: where the drift grows all run long (a mine's
+    galleries), most scans carry drift, and only the best-fixed tenth shows the noise alone.
+    """
     _, poses, covs, _ = track.arrays()
-    world = np.array([filter_to_world(T[:3, :3], P) for T, P in zip(poses, covs, strict=True)])
-    pos_var = np.trace(world[:, 3:, 3:], axis1=1, axis2=2)
-    ok = np.isfinite(pos_var)
+    ok = np.isfinite(covs).all(axis=(1, 2))
     if not ok.any():
         raise ValueError("no scan has a finite pose covariance")
-    finite = np.flatnonzero(ok)
-    median = finite[np.argsort(pos_var[finite])[len(finite) // 2]]
-    return world[median]
+    world = np.array(
+        [filter_to_world(T[:3, :3], P) for T, P in zip(poses[ok], covs[ok], strict=True)]
+    )
+    return np.diag(np.percentile(np.diagonal(world, axis1=1, axis2=2), _NOISE_PERCENTILE, axis=0))
 
 
 def odometry_edges(submaps: list[Submap], track: ScanTrack) -> list[Edge]:

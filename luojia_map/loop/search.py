@@ -45,8 +45,9 @@ class GraphPriors:
         self._S = np.concatenate([np.zeros((1, 6, 6)), np.cumsum(np.array(world), axis=0)])
         self.loops: list[tuple[Edge, np.ndarray]] = []  # each with its world covariance
 
-    def add_loop(self, edge: Edge) -> None:
-        self.loops.append((edge, transport(adjoint(self.frames[edge.source]), edge.cov)))
+    def set_loops(self, edges: list[Edge]) -> None:
+        """The closures the priors may run through (those the graph has accepted so far)."""
+        self.loops = [(e, transport(adjoint(self.frames[e.source]), e.cov)) for e in edges]
 
     def _chain(self, a: int, b: np.ndarray) -> np.ndarray:
         """World covariance of the chain from node a to each node of ``b``."""

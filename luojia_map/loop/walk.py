@@ -17,6 +17,7 @@ import numpy as np
 from luojia_map.config import LoopClosureConfig
 from luojia_map.geometry import invert_pose, matrix_to_quat
 from luojia_map.loop.edges import Edge
+from luojia_map.loop.graph import optimise
 from luojia_map.loop.place import WallImage, search, wall_image
 from luojia_map.loop.report import ClosureRecord
 from luojia_map.loop.se3 import pose_error
@@ -48,6 +49,7 @@ class ClosureSearch:
         self.cfg = cfg
         self.submaps = submaps
         self.graph = GraphPriors(frames, chain) if len(submaps) > 1 else None
+        self.chain = chain
         self.travel = np.array([s.travel for s in submaps])
         self._images: dict[int, WallImage] = {}
         self._surfaces: OrderedDict[int, Surface] = OrderedDict()
@@ -75,11 +77,28 @@ class ClosureSearch:
                 for i, _ in fits:
                     records[i] = refused(records[i], "inconsistent")
                 continue
-            for i, edge in fits:
-                self.graph.add_loop(edge)
-                loops.append(edge)
-                record_of.append(i)
+            if not fits:
+                continue
+            loops += [edge for _, edge in fits]
+            record_of += [i for i, _ in fits]
+            kept = self._prune(q, loops)
+            for i, ok in zip(record_of, kept, strict=True):
+                if not ok:
+                    records[i] = refused(records[i], "pruned")
+            loops = [e for e, ok in zip(loops, kept, strict=True) if ok]
+            record_of = [i for i, ok in zip(record_of, kept, strict=True) if ok]
+            self.graph.set_loops(loops)
         return records, loops, record_of
+
+    def _prune(self, q: int, loops: list[Edge]) -> list[bool]:
+        """Which closures survive the line process on the graph so far (nodes 0..q).
+
+        Run after every query that adds closures, so a closure the rest of the graph
+        refutes leaves at once and never routes a later query's prior.
+        """
+        assert self.graph is not None
+        _, kept = optimise(self.graph.frames[: q + 1], self.chain[:q], loops, self.cfg.prune_chi2)
+        return kept
 
     def _surface(self, j: int) -> Surface:
         """Submap j's cloud with normals, kept for the next queries (a bounded cache)."""

@@ -27,7 +27,7 @@ def eval_command(
         str,
         typer.Option(
             "--methods",
-            help="Comma-separated: luojia, luojia-lo, kiss-icp, genz-icp, rko-lio "
+            help="Comma-separated: luojia, luojia-lo, kiss-icp, genz-icp, rko-lio, kiss-slam "
             "(or module:Class).",
         ),
     ] = "luojia,luojia-lo,kiss-icp",

@@ -237,6 +237,11 @@ class IcpPeerMethod(Method):
         """The time the pose after ``scan`` belongs to (default: the scan's end)."""
         return scan.t_end
 
+    def _final_poses(self, odom: Any, poses: list[np.ndarray]) -> list[np.ndarray]:
+        """Every scan's pose once the run is over (default: each one as it was registered;
+        a SLAM peer gives them after its last optimisation)."""
+        return poses
+
     def _run(self, sequence: Sequence, progress: Progress | None) -> tuple[Trajectory, int, float]:
         odom = self._odometry()
         stamps: list[float] = []
@@ -255,6 +260,7 @@ class IcpPeerMethod(Method):
                     progress(len(stamps), total)
         if not poses:
             raise InputError(f"{self.name}: no usable scans in {sequence.path}")
+        poses = self._final_poses(odom, poses)
         traj = lidar_poses_to_body(np.array(stamps), np.stack(poses), sequence, self.name)
         return traj, len(stamps), duration
 
@@ -309,6 +315,68 @@ class GenzIcpMethod(IcpPeerMethod):
 
     def _stamp(self, scan: LidarScan, offsets: np.ndarray) -> float:
         return scan.t0 + 0.5 * (float(offsets.min()) + float(offsets.max()))
+
+
+class KissSlamMethod(IcpPeerMethod):
+    """KISS-SLAM (Guadagnino et al., 2025): KISS-ICP with local maps, MapClosures' place
+    recognition and a pose graph, through its Python API (``kiss_slam.slam.KissSLAM``).
+
+    The odometry is set as for KISS-ICP (range 0.3-40 m, voxel 0.4 m, deskew on, 1 thread);
+    its own defaults otherwise, except the local maps: a new one every 25 m of travel, not 100
+    m, so flights of a few hundred metres give the loop closer places to match. Fed scan by
+    scan like the ICP peers, then finished as its own pipeline finishes a run (the last local
+    map closed, a fine-grained optimisation over every scan), whose per-scan poses are
+    scored. It needs numpy < 2.3 (map-closures pins it): install it in a venv of its own.
+    """
+
+    name = "kiss-slam"
+    requires = ("kiss_slam",)
+    setup = (
+        "Python API, KISS-ICP odometry as kiss-icp (voxel 0.4 m, range 0.3-40 m, deskew, "
+        "1 thread), local maps every 25 m, final fine-grained optimisation, pose at scan end"
+    )
+    voxel_size = 0.4
+    threads = 1
+    splitting_distance = 25.0
+
+    def _odometry(self) -> Any:
+        from kiss_slam.config import load_config
+        from kiss_slam.slam import KissSLAM
+
+        cfg = load_config(None)
+        odo = cfg.odometry
+        odo.preprocessing.max_range = self.max_range
+        odo.preprocessing.min_range = self.min_range
+        odo.preprocessing.deskew = True
+        odo.mapping.voxel_size = self.voxel_size
+        odo.registration.max_num_threads = self.threads
+        cfg.local_mapper.splitting_distance = self.splitting_distance
+        return _KissSlamFeed(KissSLAM(cfg))
+
+    def _final_poses(self, odom: Any, poses: list[np.ndarray]) -> list[np.ndarray]:
+        slam = odom.slam
+        slam.generate_new_node()
+        slam.local_map_graph.erase_last_local_map()
+        final, _ = slam.fine_grained_optimization()
+        if len(final) != len(poses):
+            raise InputError(f"kiss-slam gave {len(final)} poses for {len(poses)} scans")
+        return [np.asarray(T, float) for T in final]
+
+
+class _KissSlamFeed:
+    """KISS-SLAM behind the ICP peers' interface (``register_frame``, ``last_pose``)."""
+
+    def __init__(self, slam: Any) -> None:
+        self.slam = slam
+
+    def register_frame(self, points: np.ndarray, times: np.ndarray) -> None:
+        self.slam.process_scan(points, times)
+
+    @property
+    def last_pose(self) -> np.ndarray:
+        """The latest pose in the run's world (the odometry restarts at each local map)."""
+        node = self.slam.local_map_graph.last_local_map
+        return np.asarray(node.keypose @ self.slam.odometry.last_pose, float)
 
 
 class RkoLioMethod(Method):
@@ -393,7 +461,14 @@ class RkoLioMethod(Method):
 
 METHODS: dict[str, type[Method]] = {
     m.name: m
-    for m in (LuojiaMethod, LuojiaLidarOnlyMethod, KissIcpMethod, GenzIcpMethod, RkoLioMethod)
+    for m in (
+        LuojiaMethod,
+        LuojiaLidarOnlyMethod,
+        KissIcpMethod,
+        GenzIcpMethod,
+        RkoLioMethod,
+        KissSlamMethod,
+    )
 }
 DEFAULT_METHODS = ("luojia", "luojia-lo", "kiss-icp")
 

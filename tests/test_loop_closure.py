@@ -110,9 +110,13 @@ def test_metres_of_drift_in_a_ring_of_identical_corners_accept_no_wrong_closure(
     flown = _close(ring_scans, Drift(yaw_rate=0.004, slip=0.01, yaw_var=8e-4, pos_var=1e-2))
     closures = flown.outcome.report.closures
     look_alikes = [c for c in closures if c.translation_m is not None and c.translation_m > 10]
-    assert len(look_alikes) >= 5  # the trap was live: far corners were registered ...
+    fitted = [c for c in look_alikes if c.overlap is not None and c.overlap > 0.6]
+    assert len(fitted) >= 2  # the trap was live: far corners registered with overlap ...
     assert not any(c.accepted for c in look_alikes)  # ... and refused
     _assert_no_wrong_closure(flown)
+    out = flown.outcome
+    before, after = _ate(out.odometry, flown.truth), _ate(out.poses, flown.truth)
+    assert before > 2.0 and after < before / 4, (before, after)  # and the true ones close
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ things. Where the scans fix the pose, P settles at the registration noise R, ind
 scan to scan: two anchors differ by two such errors. Where the scans cannot fix a direction
 (a gallery's axis, issue 12), the IMU carries it and P grows by the drift W it accumulates,
 which later scans inherit. Modelling ``P_k = R + W_k`` with R the noise of the best-fixed
-scans (per world axis, the 10th percentile of the run's variances) and ``W_k = (P_k − R)₊``,
+scans (per world axis, the 1st percentile of the run's variances) and ``W_k = (P_k − R)₊``,
 the relative pose of anchors a and b has the world-frame covariance
 
     Σ_ab = |W_b − W_a| + 2·R,
@@ -27,7 +27,7 @@ from luojia_map.geometry import invert_pose
 from luojia_map.loop.se3 import filter_to_world, psd_part, sym_abs, transport
 from luojia_map.loop.submaps import ScanTrack, Submap
 
-_NOISE_PERCENTILE = 10.0
+_NOISE_PERCENTILE = 1.0
 
 
 @dataclass(frozen=True)
@@ -48,10 +48,14 @@ class Edge:
 
 
 def registration_noise(track: ScanTrack) -> np.ndarray:
-    """R: per axis (world frame), the 10th percentile of the filter's pose variance.
+    """R: per axis (world frame), the 1st percentile of the filter's pose variance.
 
     A low percentile, not the median: where the drift grows all run long (a mine's
-    galleries), most scans carry drift, and only the best-fixed tenth shows the noise alone.
+    galleries, a loop flown with a gyro bias), most scans carry drift, and only the
+    best-fixed few show the noise alone. On the seeded mine the 0th to 10th percentiles
+    agree within 10 %; on a run whose drift grows from the start the 10th already holds
+    drift, and 2·R summed over every edge then inflated the heading prior of a ring's
+    return threefold, wide enough to let a look-alike corner turned by 90° through.
     """
     _, poses, covs, _ = track.arrays()
     ok = np.isfinite(covs).all(axis=(1, 2))

@@ -8,6 +8,14 @@ is the edge's residual under its own information after optimisation; open3d sets
 ``max_correspondence_distance``² times the mean information of the edges, so choosing that
 distance as ``sqrt(prune_chi2 / mean)`` makes μ = ``prune_chi2``: a closure is pruned when
 the rest of the graph disagrees with it beyond its χ² gate. Odometry edges are certain.
+
+The line process weighs each loop edge by its residual *where the nodes are when it starts*:
+from the filter's poses, a correct closure that corrects 0.3 m with 1 cm of registration
+noise has χ² ≈ 900 and is weighted out before the graph has moved (measured on the seeded
+mine: the return to the start pruned, the drift kept). So the graph is optimised twice: first
+with every closure certain (the chain bends to meet them, spreading each correction by the
+odometry covariance), then from those poses with the line process, which now sees only what
+the closures disagree on among themselves; open3d then re-optimises without the pruned ones.
 """
 
 from __future__ import annotations
@@ -26,6 +34,15 @@ def optimise(
     frames: np.ndarray, chain: list[Edge], loops: list[Edge], prune_chi2: float
 ) -> tuple[np.ndarray, list[bool]]:
     """Optimised node frames (N, 4, 4) and, per loop edge, whether it survived pruning."""
+    bent, _ = _optimise(frames, chain, loops, prune_chi2, prune=False)
+    return _optimise(bent, chain, loops, prune_chi2, prune=True)
+
+
+def _optimise(
+    frames: np.ndarray, chain: list[Edge], loops: list[Edge], prune_chi2: float, *, prune: bool
+) -> tuple[np.ndarray, list[bool]]:
+    """One open3d optimisation from ``frames``; with ``prune``, loop edges go through the
+    line process, otherwise every edge is certain."""
     reg = o3d.pipelines.registration
     graph = reg.PoseGraph()
     for F in frames:
@@ -33,9 +50,8 @@ def optimise(
     edges = chain + loops
     infos = [e.information for e in edges]
     for i, (e, info) in enumerate(zip(edges, infos, strict=True)):
-        graph.edges.append(
-            reg.PoseGraphEdge(e.source, e.target, e.T, info, uncertain=i >= len(chain))
-        )
+        uncertain = prune and i >= len(chain)
+        graph.edges.append(reg.PoseGraphEdge(e.source, e.target, e.T, info, uncertain=uncertain))
     mean_info = float(np.mean([info[5, 5] for info in infos]))
     option = reg.GlobalOptimizationOption(
         max_correspondence_distance=float(np.sqrt(prune_chi2 / mean_info)),
@@ -50,8 +66,10 @@ def optimise(
             reg.GlobalOptimizationConvergenceCriteria(),
             option,
         )
-    kept = {(int(e.source_node_id), int(e.target_node_id)) for e in graph.edges if e.uncertain}
     optimised = np.array([np.asarray(node.pose) for node in graph.nodes])
+    if not prune:
+        return optimised, [True] * len(loops)
+    kept = {(int(e.source_node_id), int(e.target_node_id)) for e in graph.edges if e.uncertain}
     return optimised, [(e.source, e.target) in kept for e in loops]
 
 

@@ -51,7 +51,7 @@ def _close(scans: list[TrueScan], drift: Drift) -> Flown:
         [s.intensity for s in scans],
         drift,
     ):
-        stage.add_scan(d.stamp, d.R, d.p, d.cov, d.origin, d.points_world, d.intensity)
+        stage.add(d)
     return Flown(truth, stage.finish())
 
 

@@ -20,11 +20,10 @@ import numpy as np
 from luojia_map.config import LoopClosureConfig
 from luojia_map.geometry import matrix_to_quat
 from luojia_map.loop.report import LoopClosureReport
-from luojia_map.loop.submaps import SubmapBuilder
+from luojia_map.loop.submaps import StageScan, SubmapBuilder
 from luojia_map.types import Trajectory
 
 if TYPE_CHECKING:
-    from luojia_map.lio.odometry import ScanResult
     from luojia_map.loop.rebuild import ScanSpool
 
 
@@ -56,24 +55,11 @@ class LoopClosure:
         self.spool = spool  # the kept scans the map is rebuilt from (None: poses only)
         self._builder = SubmapBuilder(cfg)
 
-    def add(self, r: ScanResult) -> None:
-        """One scan from the estimator (``run_odometry``'s ``on_scan``)."""
-        self.add_scan(r.stamp, r.R, r.p, r.pose_cov, r.origin, r.points_world, r.intensity)
-
-    def add_scan(
-        self,
-        stamp: float,
-        R: np.ndarray,
-        p: np.ndarray,
-        cov: np.ndarray,
-        origin: np.ndarray,
-        points_world: np.ndarray,
-        intensity: np.ndarray,
-    ) -> None:
-        """One scan: end time, body pose, 6×6 pose covariance, LiDAR origin, world points."""
-        self._builder.add(stamp, R, p, cov, origin, points_world)
+    def add(self, scan: StageScan) -> None:
+        """One scan from the estimator (``run_odometry``'s ``on_scan``) or anything shaped so."""
+        self._builder.add(scan)
         if self.spool is not None:
-            self.spool.append(R, p, origin, points_world, intensity)
+            self.spool.append(scan.R, scan.p, scan.origin, scan.points_world, scan.intensity)
 
     def finish(self) -> LoopOutcome:
         """Search, verify and optimise; every scan's corrected pose and the report."""

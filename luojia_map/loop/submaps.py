@@ -11,6 +11,7 @@ relative poses are far better than any loop closure could make them, so a submap
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -18,6 +19,25 @@ from luojia_map.config import LoopClosureConfig
 from luojia_map.geometry import invert_pose, make_pose
 from luojia_map.loop.se3 import level_frame
 from luojia_map.mapping.voxel_map import voxel_downsample
+
+
+class StageScan(Protocol):
+    """What the loop stage reads of a scan (the estimator's ``ScanResult`` has it all)."""
+
+    @property
+    def stamp(self) -> float: ...  # end time (s)
+    @property
+    def R(self) -> np.ndarray: ...  # noqa: N802  (3×3 body → world, as ScanResult names it)
+    @property
+    def p(self) -> np.ndarray: ...  # body position (world)
+    @property
+    def pose_cov(self) -> np.ndarray: ...  # the filter's 6×6 pose block of P
+    @property
+    def origin(self) -> np.ndarray: ...  # the LiDAR's origin (world)
+    @property
+    def points_world(self) -> np.ndarray: ...  # deskewed points (world)
+    @property
+    def intensity(self) -> np.ndarray: ...
 
 
 @dataclass
@@ -70,16 +90,9 @@ class SubmapBuilder:
         self._travel = 0.0
         self._last_p: np.ndarray | None = None
 
-    def add(
-        self,
-        stamp: float,
-        R: np.ndarray,
-        p: np.ndarray,
-        cov: np.ndarray,
-        origin: np.ndarray,
-        points_world: np.ndarray,
-    ) -> None:
-        """One scan's pose, covariance, LiDAR origin and deskewed world points."""
+    def add(self, scan: StageScan) -> None:
+        """One scan: its pose, covariance, LiDAR origin and deskewed world points."""
+        stamp, R, p = scan.stamp, scan.R, scan.p
         if self._last_p is not None:
             self._travel += float(np.linalg.norm(p - self._last_p))
         self._last_p = np.asarray(p, float).copy()
@@ -97,9 +110,9 @@ class SubmapBuilder:
             )
         self.track.stamps.append(float(stamp))
         self.track.poses.append(make_pose(R, p))
-        self.track.covs.append(np.asarray(cov, float).reshape(6, 6).copy())
+        self.track.covs.append(np.asarray(scan.pose_cov, float).reshape(6, 6).copy())
         self.track.submap_of.append(len(self.submaps) - 1)
-        self._keep_points(origin, points_world)
+        self._keep_points(scan.origin, scan.points_world)
 
     def finish(self) -> list[Submap]:
         """Thin the last submap; every submap is complete after this."""

@@ -9,8 +9,9 @@ gallery's axis has none). Its covariance is the inverse of the point-to-plane in
 JᵀJ/σ², with σ the fit's RMSE and the count of independent residuals taken as the occupied
 ``correlation_length`` cells: neighbouring residuals share a surface and a range error, and
 counting each voxel as independent would make a closure look a hundred times surer than it
-is. To it is added a systematic floor, ``closure_floor`` in position (and that over
-``submap_range`` in rotation): two visits voxelise a surface from different viewpoints, and
+is. To it is added a systematic floor, ``closure_floor`` in position (and that over the
+matched points' RMS distance from the query's origin in rotation: the lever a surface's
+offset turns the fit by, 4 m in a room, not the 20 m ``submap_range``): two visits voxelise a surface from different viewpoints, and
 their centroids differ by about that much whatever the point count (measured on the
 simulated lab, corridor and cave: ~1 cm, vertical errors the largest).
 """
@@ -115,7 +116,8 @@ def _judge(
     if np.linalg.cond(info) > 1e12:
         return None
     floor = cfg.closure_floor
-    systematic = np.diag([(floor / cfg.submap_range) ** 2] * 3 + [floor**2] * 3)
+    lever = max(float(np.sqrt(np.mean(np.sum(p_q**2, axis=1)))), cfg.submap_voxel)
+    systematic = np.diag([(floor / lever) ** 2] * 3 + [floor**2] * 3)
     return Fit(
         T=T,
         overlap=float(smaller_share),

@@ -34,7 +34,7 @@ class DriftedScan:
     stamp: float
     R: np.ndarray
     p: np.ndarray
-    cov: np.ndarray  # 6×6 in the filter's convention
+    pose_cov: np.ndarray  # 6×6 in the filter's convention
     origin: np.ndarray
     points_world: np.ndarray
     intensity: np.ndarray
@@ -76,7 +76,7 @@ def drifted(
             stamp=float(stamps[k]),
             R=R.copy(),
             p=p.copy(),
-            cov=covs[k] + transport(J, extra),
+            pose_cov=covs[k] + transport(J, extra),
             origin=move[:3, :3] @ origins[k] + move[:3, 3],
             points_world=(clouds[k].astype(float) @ move[:3, :3].T + move[:3, 3]),
             intensity=intensities[k],

@@ -114,6 +114,7 @@ REPORT_KEYS = {
     "luojia_version": str,
     "started_utc": str,
     "command_line": list,
+    "loop_closure": dict,
 }
 INIT_KEYS = [
     "gravity",

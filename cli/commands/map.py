@@ -72,6 +72,15 @@ def map_command(
         bool, flag("imu", "Fuse the IMU (--no-imu: LiDAR-only, constant-velocity odometry).")
     ] = True,
     force: Annotated[bool, flag("force", "Overwrite existing outputs.")] = False,
+    loop_closure: Annotated[
+        bool,
+        flag(
+            "loop-closure",
+            "Close loops (on by default): trajectory.tum, map.ply and occupancy.bt at the pose "
+            "graph's optimised poses, odometry.tum the filter's. --no-loop-closure keeps the "
+            "filter's trajectory.",
+        ),
+    ] = True,
 ) -> None:
     from luojia_map.config import MapConfig
     from luojia_map.pipeline import run_mapping
@@ -79,6 +88,8 @@ def map_command(
     cfg = MapConfig.from_toml(config) if config is not None else MapConfig()
     if imu_units is not None:
         cfg = cfg.with_overrides({"imu.units": imu_units.value})
+    if not loop_closure:
+        cfg = cfg.with_overrides({"loop_closure": {"enabled": False}})
     with LiveProgress("scans") as bar:
         task = bar.add_task("mapping")
 
@@ -108,5 +119,11 @@ def map_command(
         f"{rep.realtime_factor:.1f}x real time), {odo.map_points} map points"
         f"{' [LiDAR-only]' if odo.lidar_only else ''} -> {result.out_dir}"
     )
+    loops = rep.loop_closure
+    if loops is not None and loops.enabled and loops.skipped is None:
+        say(
+            f"loop closure: {len(loops.accepted)} closures accepted ({loops.rejected} refused) "
+            f"over {loops.submaps} submaps, largest correction {loops.max_correction_m:.2f} m"
+        )
     for w in odo.warnings:
         print_warning(w, to=console)

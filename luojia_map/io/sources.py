@@ -21,6 +21,7 @@ CLOUD_SUFFIXES = (".pcd", ".ply")
 #: The files of a ``luojia map`` output folder (as luojia_map.pipeline writes them).
 MAP_FOLDER_FILES = (
     "trajectory.tum",
+    "odometry.tum",
     "map.ply",
     "occupancy.bt",
     "report.json",

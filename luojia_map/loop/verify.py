@@ -11,9 +11,10 @@ JᵀJ/σ², with σ the fit's RMSE and the count of independent residuals taken 
 counting each voxel as independent would make a closure look a hundred times surer than it
 is. To it is added a systematic floor, ``closure_floor`` in position (and that over the
 matched points' RMS distance from the query's origin in rotation: the lever a surface's
-offset turns the fit by, 4 m in a room, not the 20 m ``submap_range``): two visits voxelise a surface from different viewpoints, and
-their centroids differ by about that much whatever the point count (measured on the
-simulated lab, corridor and cave: ~1 cm, vertical errors the largest).
+offset turns the fit by, 4 m in a room, not the 20 m ``submap_range``): two visits voxelise
+a surface from different viewpoints, and their centroids differ by about that much whatever
+the point count (measured on the simulated lab, corridor and cave: ~1 cm, vertical errors the
+largest).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Every parameter of ``luojia map``, with defaults for the Livox MID-360 and its built-in IMU.
 
 The tree is ``MapConfig`` → sections (``preprocess``, ``imu``, ``estimator``, ``map``,
-``lidar_only``, ``occupancy``, ``output``). A TOML file may set any subset (a key it lacks,
+``lidar_only``, ``occupancy``, ``survey``, ``output``). A TOML file may set any subset (a key it lacks,
 one added since it was written too, takes the default); ``to_toml()`` writes the full,
 effective configuration so a run can be repeated exactly. Defaults start from FAST-LIO2's
 ``mid360`` config (Xu et al., T-RO 2022) and were then tuned for accuracy on indoor MID-360
@@ -154,6 +154,31 @@ class OccupancyConfig:
     max_range: float = 40.0  # m; returns beyond this only clear free space up to it
     queue_depth: int = 4  # scans waiting for the grid's thread: enough to ride out a slow
     # scan's ray casting, few enough that memory stays flat (each holds a deskewed cloud)
+    # Free-space evidence for the survey's dynamic-object test (grid/occupancy.py): a ray
+    # sample "sees through" its cell unless it lies within void_margin cells, or the last
+    # void_fraction of the ray, of its return (a surface it grazes), or next to a cell the
+    # scan hit
+    void_margin: float = 1.0  # cells
+    void_fraction: float = 0.1
+
+
+@dataclass
+class SurveyConfig:
+    """The survey cloud and the cleaning of every map (luojia_map/survey)."""
+
+    enabled: bool = True  # write survey.ply and clean map.ply / occupancy.bt (off: as before)
+    voxel: float = 0.05  # m; survey.ply keeps the mean of each voxel's points (0: every point)
+    confirm_voxel: float = 0.05  # m; with voxel 0, the voxel the noise test counts scans in
+    min_scans: int = 2  # noise: a voxel no other scan confirms (hit by fewer scans) is dropped
+    drop_tagged_noise: bool = True  # Livox tag noise bits: spatial (bits 0-1) or intensity
+    # (bits 2-3) confidence 01, dropped before the estimator sees them
+    dynamic: bool = True  # remove what lies in space other scans saw through (DUFOMap)
+    min_void: int = 1  # a dynamic cell was seen through by at least this many scans ...
+    void_ratio: float = 1.0  # ... and by at least this many times as many as hit it ...
+    surface_guard: float = 4.0  # ... and borders no surface cell (hit more than this many
+    # times as often as seen through, plus one): a pillar's grazed flank is not a walker
+    rebuild_shift: float = 0.5  # cells; final poses (loop closure) moving a scan's points more
+    # than this from the odometry's rebuild the occupancy grid from the scan store
 
 
 @dataclass
@@ -171,6 +196,7 @@ class MapConfig:
     map: MapSectionConfig = field(default_factory=MapSectionConfig)
     lidar_only: LidarOnlyConfig = field(default_factory=LidarOnlyConfig)
     occupancy: OccupancyConfig = field(default_factory=OccupancyConfig)
+    survey: SurveyConfig = field(default_factory=SurveyConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     #: What loading the configuration has to tell the run (retired keys it ignored);
     #: ``luojia map`` puts these in report.json's ``warnings``. Not a setting: not written.
@@ -258,6 +284,22 @@ class MapConfig:
             )
         if not self.imu.max_gap >= 0:
             raise ConfigError("config key 'imu.max_gap' is out of range (0 turns it off)")
+        sv = self.survey
+        if not (sv.voxel >= 0 and sv.confirm_voxel > 0 and sv.min_scans >= 1 and sv.min_void >= 1):
+            raise ConfigError(
+                "config keys 'survey.voxel' >= 0, 'survey.confirm_voxel' > 0, "
+                "'survey.min_scans' >= 1 and 'survey.min_void' >= 1"
+            )
+        if not (sv.void_ratio >= 0 and sv.surface_guard >= 0 and sv.rebuild_shift >= 0):
+            raise ConfigError(
+                "config keys 'survey.void_ratio', 'survey.surface_guard', "
+                "'survey.rebuild_shift' must be >= 0"
+            )
+        oc = self.occupancy
+        if not (oc.void_margin >= 0 and 0 <= oc.void_fraction < 1):
+            raise ConfigError(
+                "config keys 'occupancy.void_margin' >= 0 and 0 <= 'occupancy.void_fraction' < 1"
+            )
         if not 0 < self.occupancy.prob_miss < 0.5 < self.occupancy.prob_hit < 1:
             raise ConfigError("config keys 'occupancy.prob_miss' < 0.5 < 'occupancy.prob_hit'")
         for key, v in positive.items():

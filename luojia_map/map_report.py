@@ -178,6 +178,7 @@ class MapReport:
     wall_s: float  # the whole run (reading included for ``luojia map``)
     input: InputReport | None = None
     exploration: dict[str, Any] | None = None  # the occupancy grid's figures
+    cleaning: dict[str, Any] | None = None  # the survey pass's removals (survey.cleaning)
 
     @property
     def scans_per_s(self) -> float:
@@ -213,4 +214,6 @@ class MapReport:
             out["input"] = dataclasses.asdict(self.input)
         if self.exploration is not None:
             out["exploration"] = dict(self.exploration)
+        if self.cleaning is not None:
+            out["cleaning"] = dict(self.cleaning)
         return out

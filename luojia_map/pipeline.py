@@ -13,10 +13,12 @@ written with ``"interrupted": true``, and :class:`~luojia_map.errors.Interrupted
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
 import os
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -44,6 +46,7 @@ from luojia_map.types import ImuSample, LidarScan, Trajectory, format_tum
 OUTPUT_NAMES = (
     "trajectory.tum",
     "map.ply",
+    "survey.ply",
     "occupancy.bt",
     "report.json",
     "config.toml",
@@ -347,10 +350,11 @@ def run_mapping(
     out = Path(out_dir) if out_dir is not None else default_out_dir(input_path)
     occupancy = _occupancy_builder(cfg) if grid_builder is None else None
     t_start = time.perf_counter()
-    with OutputDir(out, OUTPUT_NAMES, force=force) as od:
+    with OutputDir(out, OUTPUT_NAMES, force=force) as od, _survey_store(od, cfg) as store:
         with open_recording(
             input_path, lidar_topic=lidar_topic, imu_topic=imu_topic, imu_units=cfg.imu.units
         ) as rec:
+            source = _without_tagged_noise(rec, cfg)
             background = (
                 BackgroundBuilder(occupancy, cfg.occupancy.queue_depth)
                 if occupancy is not None
@@ -358,10 +362,11 @@ def run_mapping(
             )
             try:
                 res = run_odometry(
-                    rec,
+                    source,
                     cfg,
                     no_imu=no_imu,
                     max_scans=max_scans,
+                    on_scan=store.add if store is not None else None,
                     grid_builder=grid_builder or background,
                     progress=progress,
                     keep_partial_on_interrupt=True,
@@ -382,22 +387,106 @@ def run_mapping(
             if res.interrupted:  # nothing to save: keep whatever the folder held before
                 raise Interrupted("interrupted before the first scan; nothing written")
             raise RecordingError(f"{input_path}: no LiDAR scan could be processed")
+        cleaning = None
+        if store is not None:
+            res, cleaning = _survey_pass(store, res, cfg, occupancy, od, source)
         wall = time.perf_counter() - t_start  # the whole run, reading included
         report = MapReport(
             res.odometry,
             wall_s=wall,
             input=info,
             exploration=_exploration(occupancy, background, res.odometry.duration_s, wall),
+            cleaning=cleaning,
         )
         # The first Ctrl-C asked for these files, and a run that got this far is complete:
         # a press while saving is dropped rather than leave a half-written set.
         with signals_deferred(redeliver=False):
             paths = _write_outputs(od, res, report, cfg, occupancy)
+        if cleaning is not None:
+            paths["survey.ply"] = od.file("survey.ply")
     if res.interrupted:
         raise Interrupted(
             f"interrupted after {report.odometry.scans} scans; partial outputs written to {out}"
         )
     return MapResult(out_dir=out, paths=paths, report=report, trajectory=res.trajectory)
+
+
+class _StoreFeed:
+    """``on_scan`` of run_odometry: each deskewed scan into the scan store."""
+
+    def __init__(self, store: Any) -> None:
+        self.store = store
+
+    def add(self, r: ScanResult) -> None:
+        if r.point_times is not None:
+            self.store.append(r.stamp, r.R, r.p, r.points_world, r.point_times, r.intensity)
+
+
+@contextlib.contextmanager
+def _survey_store(od: OutputDir, cfg: MapConfig) -> Iterator[_StoreFeed | None]:
+    """The run's scan store in the output folder (removed however the run ends), or None
+    when ``survey.enabled`` is off."""
+    if not cfg.survey.enabled:
+        yield None
+        return
+    from luojia_map.survey import ScanStore
+
+    with ScanStore(od.path / ".scan-store.tmp") as store:
+        yield _StoreFeed(store)
+
+
+def _without_tagged_noise(rec: Any, cfg: MapConfig) -> Any:
+    """The recording less its Livox-tagged noise returns (``survey.drop_tagged_noise``)."""
+    if not (cfg.survey.enabled and cfg.survey.drop_tagged_noise):
+        return rec
+    from luojia_map.survey import TaggedNoiseDropped
+
+    return TaggedNoiseDropped(rec)
+
+
+def _survey_pass(
+    feed: _StoreFeed,
+    res: OdometryResult,
+    cfg: MapConfig,
+    occupancy: Any,
+    od: OutputDir,
+    source: Any,
+    final_poses: Any = None,
+) -> tuple[OdometryResult, dict[str, Any] | None]:
+    """survey.ply (staged), the cleaned map and grid from the stored scans at their final
+    poses (the odometry's, until loop closure passes ``final_poses``).
+
+    A Ctrl-C here keeps the odometry's map and grid (uncleaned), no survey.ply, and marks
+    the run interrupted.
+    """
+    from luojia_map.survey import final_pass
+
+    staged = od.staged("survey.ply")
+    try:
+        out = final_pass(
+            feed.store,
+            cfg,
+            grid=occupancy.grid if occupancy is not None else None,
+            final_poses=final_poses,
+            survey_path=staged,
+            tagged_points=getattr(source, "dropped", 0),
+        )
+    except KeyboardInterrupt:
+        staged.unlink(missing_ok=True)
+        odometry = dataclasses.replace(res.odometry, interrupted=True)
+        return dataclasses.replace(
+            res, report=dataclasses.replace(res.report, odometry=odometry)
+        ), None
+    if occupancy is not None and out.grid is not None:
+        occupancy.grid = out.grid
+    odometry = dataclasses.replace(res.odometry, map_points=len(out.map_points))
+    res = dataclasses.replace(
+        res,
+        map_points=out.map_points,
+        map_intensity=out.map_intensity,
+        report=dataclasses.replace(res.report, odometry=odometry),
+    )
+    return res, out.report.to_dict()
 
 
 def _exploration(

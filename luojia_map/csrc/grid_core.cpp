@@ -25,6 +25,7 @@
 #include <limits>
 #include <memory>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "flat_map.hpp"
@@ -44,6 +45,8 @@ constexpr int64_t kDenseBoxBlocks = int64_t(1) << 20;  // block memo as an array
 constexpr uint8_t kEndpoint = 1;  // a return (hit or truncated) lies in the cell: never free
 constexpr uint8_t kHit = 2;       // a non-truncated return lies in the cell
 constexpr uint8_t kFree = 4;      // a ray sample lies in the cell
+constexpr uint8_t kVoid = 8;      // seen through: a ray sample short of its return's margin
+constexpr uint8_t kNearHit = 16;  // next to a cell this scan hit: never seen through by it
 
 // occupancy.pack_keys: x high, z low; two's complement like numpy's int64 shifts.
 inline int64_t pack3(int64_t x, int64_t y, int64_t z) {
@@ -116,6 +119,7 @@ struct ScanCells {
     std::vector<int64_t> block_keys;                 // blocks the scan touches, packed block keys
     std::vector<int64_t> missing_free, missing_hit;  // ascending
     std::vector<Cell> free_cells, hit_cells;
+    std::vector<Cell> void_cells;  // seen through (a subset of free_cells): dynamic evidence
 };
 
 namespace {
@@ -151,6 +155,9 @@ struct CastInput {
     float step;
     const int64_t* bkeys;  // sorted block keys of the pool
     int64_t nbkeys;
+    float void_margin;    // cells: a sample this close to its ray's return is not seen through,
+    float void_fraction;  // nor one in this last share of the ray (a surface it grazes)
+    int near_hit;         // cells: no ray of a scan sees through this near one of its hits
 };
 
 // Rays for free space: the first return of each free_ray_voxel cell. Its packed cell key
@@ -239,9 +246,21 @@ inline void return_cell(const CastInput& in, int64_t i, const double low[3], int
                static_cast<int64_t>(low[a]);
 }
 
+// Flag the 26 neighbours of every hit cell kNearHit: this scan saw a surface there, so none
+// of its rays may call them seen through (DUFOMap's allowance for localisation error).
+template <class Flags>
+void mark_near_hits(const int64_t dims[3], Flags& flags, const std::vector<Coord>& hits, int R) {
+    const BoxIndex at(dims);
+    for (const Coord& c : hits)
+        for (int dx = -1; dx <= 1; ++dx)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dz = -1; dz <= 1; ++dz)
+                    flags[at(c.x + dx, c.y + dy, c.z + dz)] |= kNearHit;
+}
+
 template <class Flags>
 void mark_cells(const CastInput& in, const double low[3], const int64_t dims[3], Flags& flags,
-                std::vector<Coord>& free, std::vector<Coord>& hits) {
+                std::vector<Coord>& free, std::vector<Coord>& hits, std::vector<Coord>& voids) {
     const BoxIndex at(dims);
     // Returns, keyed as OccupancyGrid.keys_of: never free; non-truncated ones are hits.
     for (int64_t i = 0; i < in.n; ++i) {
@@ -255,6 +274,7 @@ void mark_cells(const CastInput& in, const double low[3], const int64_t dims[3],
         }
         f |= kEndpoint;
     }
+    mark_near_hits(dims, flags, hits, in.near_hit);
 
     // Rays, in float32 relative to the box corner: t = t0 + k * step, min(t, t1), unit * t + lo,
     // truncated (= floor: the box has a one-cell margin, so every sample is positive).
@@ -281,8 +301,10 @@ void mark_cells(const CastInput& in, const double low[3], const int64_t dims[3],
     const uint32_t d0 = static_cast<uint32_t>(dims[0]), d1 = static_cast<uint32_t>(dims[1]),
                    d2 = static_cast<uint32_t>(dims[2]);
     size_t count = 0;
+    constexpr uint8_t kNotVoid = kEndpoint | kNearHit | kVoid;
     for (const Segment& s : segs) {
         const float ux = unit[3 * s.ray], uy = unit[3 * s.ray + 1], uz = unit[3 * s.ray + 2];
+        const float void_end = len[s.ray] - std::max(in.void_margin, in.void_fraction * len[s.ray]);
         int64_t n = static_cast<int64_t>((s.t1 - s.t0) / step) + 2;
         // float32 rounding of (t1 - t0) / step could leave the last sample short of t1: cast on
         // to it.
@@ -302,23 +324,32 @@ void mark_cells(const CastInput& in, const double low[3], const int64_t dims[3],
             const uint8_t old = f;
             f = old | kFree;
             out[count] = {x, y, z};  // kept only when the cell is new and not a return's
-            count += old == 0;
+            count += (old & (kEndpoint | kFree)) == 0;
+            if (t <= void_end && !(old & kNotVoid)) {
+                f |= kVoid;
+                voids.push_back({x, y, z});
+            }
         }
     }
     free.resize(count);
 }
 
-// Zero every flag mark_cells set: the returns' cells and the free cells it listed (a cell
-// is flagged first either as a return's or, new, by a ray, and then listed).
+// Zero every flag mark_cells set: the returns' cells, the hit cells' neighbours and the free
+// cells it listed (a ray flags a cell first as new, and lists it, unless a return lies there).
 template <class Flags>
 void clear_cells(const CastInput& in, const double low[3], const int64_t dims[3], Flags& flags,
-                 const std::vector<Coord>& free) {
+                 const std::vector<Coord>& free, const std::vector<Coord>& hits) {
     const BoxIndex at(dims);
     for (int64_t i = 0; i < in.n; ++i) {
         int64_t c[3];
         return_cell(in, i, low, c);
         flags[at(c[0], c[1], c[2])] = 0;
     }
+    const int R = in.near_hit;
+    for (const Coord& c : hits)
+        for (int dx = -R; dx <= R; ++dx)
+            for (int dy = -R; dy <= R; ++dy)
+                for (int dz = -R; dz <= R; ++dz) flags[at(c.x + dx, c.y + dy, c.z + dz)] = 0;
     for (const Coord& c : free) flags[at(c.x, c.y, c.z)] = 0;
 }
 
@@ -390,26 +421,30 @@ void cast_impl(const CastInput& in, ScanCells& out) {
             out.in_range = false;
             return;
         }
+    // one cell of margin for the rays, near_hit cells for the hits' neighbourhoods
+    const double pad = std::max(1, in.near_hit);
     double low[3];
     int64_t dims[3], base[3];
     for (int a = 0; a < 3; ++a) {
-        low[a] = std::floor(mn[a]) - 1.0;
-        dims[a] = static_cast<int64_t>(std::floor(mx[a]) - low[a] + 2.0);
+        low[a] = std::floor(mn[a]) - pad;
+        dims[a] = static_cast<int64_t>(std::floor(mx[a]) - low[a] + 1.0 + pad);
         base[a] = static_cast<int64_t>(low[a]) + kKeyOffset;
     }
     const int64_t n_box = dims[0] * dims[1] * dims[2];
-    std::vector<Coord> free, hits;
+    std::vector<Coord> free, hits, voids;
     if (n_box <= kDenseBoxCells) {
         DenseFlags flags(n_box);
-        mark_cells(in, low, dims, flags, free, hits);
-        clear_cells(in, low, dims, flags, free);
+        mark_cells(in, low, dims, flags, free, hits, voids);
+        clear_cells(in, low, dims, flags, free, hits);
     } else {
         SparseFlags flags(static_cast<size_t>(8 * in.n));
-        mark_cells(in, low, dims, flags, free, hits);
+        mark_cells(in, low, dims, flags, free, hits, voids);
     }
     BlockMemo memo(base, dims);
     to_cells(free, base, memo, in, out, out.free_cells, out.missing_free);
     to_cells(hits, base, memo, in, out, out.hit_cells, out.missing_hit);
+    std::vector<int64_t> none;  // void cells are free cells: their blocks are listed already
+    to_cells(voids, base, memo, in, out, out.void_cells, none);
 }
 
 template <class T>
@@ -465,7 +500,8 @@ ScanCells cast(CastInput& in) {
 }
 
 ScanCells cast_points(const carray<double>& points, const carray<double>& origin, double max_range,
-                      double inv, double free_ray_voxel, float step, const carray<int64_t>& bkeys) {
+                      double inv, double free_ray_voxel, float step, const carray<int64_t>& bkeys,
+                      float void_margin, float void_fraction, int near_hit) {
     if (points.ndim() != 2 || points.shape(1) != 3) throw std::invalid_argument("points: (N, 3)");
     if (origin.size() != 3) throw std::invalid_argument("origin must hold 3 values");
     if (points.shape(0) >= std::numeric_limits<int32_t>::max())
@@ -488,19 +524,47 @@ ScanCells cast_points(const carray<double>& points, const carray<double>& origin
                  free_ray_voxel,
                  step,
                  keys,
-                 nkeys};
+                 nkeys,
+                 void_margin,
+                 void_fraction,
+                 near_hit};
     return cast(in);
+}
+
+// A pool array written in place (no forcecast copy): writeable, C-contiguous, (M, 4096) of T.
+template <class T>
+T* pool_data(const py::array& obj, int64_t rows, const char* what) {
+    if (!obj.dtype().is(py::dtype::of<T>()) || obj.ndim() != 2 || obj.shape(1) != kBlockCells ||
+        !(obj.flags() & py::array::c_style) || !obj.writeable() || obj.shape(0) < rows)
+        throw std::invalid_argument(std::string(what) +
+                                    " must be a writeable C-contiguous (M, 4096) pool");
+    return static_cast<T*>(const_cast<void*>(obj.data()));
+}
+
+// Count one more scan in each listed cell's evidence (saturating at 65535).
+void count_cells(const std::vector<Cell>& list, const std::vector<int64_t>& block_slot,
+                 uint16_t* pool) {
+    for (const Cell& c : list) {
+        uint16_t& v = pool[block_slot[c.block] * kBlockCells + c.local];
+        v = static_cast<uint16_t>(v + (v < 65535));
+    }
 }
 
 void apply_scan(ScanCells& scan, py::array pool_obj, const carray<int64_t>& bkeys,
                 const carray<int64_t>& bslot, double l_miss, double l_hit, double l_min,
-                double l_max) {
+                double l_max, py::object void_obj, py::object hits_obj) {
     // The pool is written in place: no forcecast copy.
     auto pool = py::array_t<float>::ensure(pool_obj);
     if (!pool || !pool_obj.dtype().is(py::dtype::of<float>()) || pool.ndim() != 2 ||
         pool.shape(1) != kBlockCells || !(pool.flags() & py::array::c_style) || !pool.writeable())
         throw std::invalid_argument(
             "pool must be a writeable C-contiguous float32 (M, 4096) array");
+    uint16_t* void_pool = void_obj.is_none() ? nullptr
+                                             : pool_data<uint16_t>(void_obj.cast<py::array>(),
+                                                                   pool.shape(0), "void pool");
+    uint16_t* hits_pool = hits_obj.is_none() ? nullptr
+                                             : pool_data<uint16_t>(hits_obj.cast<py::array>(),
+                                                                   pool.shape(0), "hit pool");
     if (scan.applied) throw std::invalid_argument("scan cells already applied");
     if (!scan.in_range) throw std::invalid_argument("scan was out of the key range");
     if (bkeys.size() != bslot.size()) throw std::invalid_argument("bkeys and bslot differ in size");
@@ -513,11 +577,15 @@ void apply_scan(ScanCells& scan, py::array pool_obj, const carray<int64_t>& bkey
     {
         py::gil_scoped_release release;
         std::vector<float*> block(scan.block_keys.size());
+        std::vector<int64_t> block_slot(scan.block_keys.size());
         for (size_t b = 0; b < block.size() && ok; ++b) {
             const int64_t* p = std::lower_bound(keys, keys + nkeys, scan.block_keys[b]);
             ok = p != keys + nkeys && *p == scan.block_keys[b] && slots[p - keys] >= 0 &&
                  slots[p - keys] < rows;
-            if (ok) block[b] = cells + slots[p - keys] * kBlockCells;
+            if (ok) {
+                block_slot[b] = slots[p - keys];
+                block[b] = cells + block_slot[b] * kBlockCells;
+            }
         }
         // clip(nan_to_num(old) + delta, l_min, l_max) in float32, once per cell.
         auto update = [&](const std::vector<Cell>& list, float delta) {
@@ -531,6 +599,8 @@ void apply_scan(ScanCells& scan, py::array pool_obj, const carray<int64_t>& bkey
         if (ok) {
             update(scan.free_cells, static_cast<float>(l_miss));
             update(scan.hit_cells, static_cast<float>(l_hit));
+            if (void_pool) count_cells(scan.void_cells, block_slot, void_pool);
+            if (hits_pool) count_cells(scan.hit_cells, block_slot, hits_pool);
         }
     }
     if (!ok) throw std::invalid_argument("a block of the scan is missing from the pool");
@@ -556,6 +626,293 @@ py::array_t<int64_t> cell_keys(const ScanCells& s, const std::vector<Cell>& list
     return a;
 }
 
+// ------------------------------------------------------------------ dynamic cells
+// DUFOMap's rule (Duberg et al., RA-L 2024): space a ray saw through is empty, so whatever
+// lies there at another time is not part of the site. A cell is *seen through* when at least
+// `min_void` scans saw through it and at least `ratio` times as many as hit it; it is
+// *dynamic* when, in addition, none of its 26 neighbours is a *surface*: a cell hit more than
+// `guard` times as often as seen through (plus one). DUFOMap's "ever seen empty" alone would
+// condemn the tangent cells of a pillar or a noisy wall, which rays graze where their scan
+// had no return; those border the surface's own cells, while a walker's cells border air
+// and each other.
+
+// The pool slots of a block's 27 neighbour blocks (-1: absent), from the sorted block table.
+std::vector<int64_t> neighbour_slots(const int64_t* bkeys, const int64_t* bslot, int64_t nkeys,
+                                     int64_t bkey) {
+    const int64_t bx = bkey >> 32, by = (bkey >> 16) & 0xFFFF, bz = bkey & 0xFFFF;
+    std::vector<int64_t> out(27, -1);
+    for (int dx = -1; dx <= 1; ++dx)
+        for (int dy = -1; dy <= 1; ++dy)
+            for (int dz = -1; dz <= 1; ++dz) {
+                const int64_t x = bx + dx, y = by + dy, z = bz + dz;
+                if (x < 0 || y < 0 || z < 0 || x > 0xFFF || y > 0xFFF || z > 0xFFF) continue;
+                const int64_t key = pack3(x, y, z);
+                const int64_t* p = std::lower_bound(bkeys, bkeys + nkeys, key);
+                if (p != bkeys + nkeys && *p == key)
+                    out[(dx + 1) * 9 + (dy + 1) * 3 + (dz + 1)] = bslot[p - bkeys];
+            }
+    return out;
+}
+
+struct Evidence {
+    const uint16_t* voids;
+    const uint16_t* hits;
+    uint16_t min_void;
+    double ratio, guard;
+
+    bool seen_through(int64_t j) const {
+        return voids[j] >= min_void && voids[j] >= ratio * hits[j];
+    }
+    bool surface(int64_t j) const { return hits[j] > guard * voids[j] + 1.0; }
+};
+
+// Whether a neighbour of cell (x, y, z) of a block (its neighbour blocks' slots `nb`) is a
+// surface; cells of absent blocks are unknown, not surfaces.
+bool borders_surface(const Evidence& ev, const std::vector<int64_t>& nb, int64_t x, int64_t y,
+                     int64_t z) {
+    for (int dx = -1; dx <= 1; ++dx)
+        for (int dy = -1; dy <= 1; ++dy)
+            for (int dz = -1; dz <= 1; ++dz) {
+                const int64_t nx = x + dx, ny = y + dy, nz = z + dz;
+                const int ox = nx < 0 ? 0 : (nx > kBlockMask ? 2 : 1);
+                const int oy = ny < 0 ? 0 : (ny > kBlockMask ? 2 : 1);
+                const int oz = nz < 0 ? 0 : (nz > kBlockMask ? 2 : 1);
+                const int64_t slot = nb[ox * 9 + oy * 3 + oz];
+                if (slot < 0) continue;
+                const int64_t local = (nx & kBlockMask) | ((ny & kBlockMask) << kBlockBits) |
+                                      ((nz & kBlockMask) << (2 * kBlockBits));
+                if (ev.surface(slot * kBlockCells + local)) return true;
+            }
+    return false;
+}
+
+py::array_t<uint8_t> classify_cells(const carray<uint16_t>& void_pool,
+                                    const carray<uint16_t>& hit_pool, const carray<int64_t>& bkeys,
+                                    const carray<int64_t>& bslot, const carray<int64_t>& slot_bkey,
+                                    int64_t nblocks, int64_t min_void, double ratio, double guard) {
+    if (void_pool.ndim() != 2 || void_pool.shape(1) != kBlockCells || hit_pool.ndim() != 2 ||
+        hit_pool.shape(1) != kBlockCells || void_pool.shape(0) < nblocks ||
+        hit_pool.shape(0) < nblocks || slot_bkey.size() < nblocks || bkeys.size() != bslot.size())
+        throw std::invalid_argument("classify_cells: pools and block tables do not match");
+    py::array_t<uint8_t> out({static_cast<py::ssize_t>(nblocks), py::ssize_t(kBlockCells)});
+    uint8_t* flags = out.mutable_data();
+    const Evidence ev{void_pool.data(), hit_pool.data(),
+                      static_cast<uint16_t>(std::clamp<int64_t>(min_void, 1, 65535)), ratio, guard};
+    const int64_t* keys = bkeys.data();
+    const int64_t* slots = bslot.data();
+    const int64_t* sb = slot_bkey.data();
+    const int64_t nkeys = bkeys.size();
+    py::gil_scoped_release release;
+    std::fill(flags, flags + nblocks * kBlockCells, uint8_t(0));
+    for (int64_t b = 0; b < nblocks; ++b) {
+        const int64_t base = b * kBlockCells;
+        bool any = false;
+        for (int64_t i = 0; i < kBlockCells && !any; ++i) any = ev.seen_through(base + i);
+        if (!any) continue;
+        const std::vector<int64_t> nb = neighbour_slots(keys, slots, nkeys, sb[b]);
+        for (int64_t i = 0; i < kBlockCells; ++i) {
+            if (!ev.seen_through(base + i)) continue;
+            const int64_t x = i & kBlockMask, y = (i >> kBlockBits) & kBlockMask,
+                          z = i >> (2 * kBlockBits);
+            flags[base + i] = borders_surface(ev, nb, x, y, z) ? 0 : 1;
+        }
+    }
+    return out;
+}
+
+// The value of each point's cell in a uint8 cell pool (0 where the grid has no block).
+py::array_t<uint8_t> lookup_cells(const carray<double>& points, double inv,
+                                  const carray<uint8_t>& pool, const carray<int64_t>& bkeys,
+                                  const carray<int64_t>& bslot) {
+    if (points.ndim() != 2 || points.shape(1) != 3) throw std::invalid_argument("points: (N, 3)");
+    if (pool.ndim() != 2 || pool.shape(1) != kBlockCells || bkeys.size() != bslot.size())
+        throw std::invalid_argument("lookup_cells: pool and block tables do not match");
+    const int64_t n = points.shape(0);
+    py::array_t<uint8_t> out(n);
+    uint8_t* o = out.mutable_data();
+    const double* p = points.data();
+    const uint8_t* cells = pool.data();
+    const int64_t* keys = bkeys.data();
+    const int64_t* slots = bslot.data();
+    const int64_t nkeys = bkeys.size(), rows = pool.shape(0);
+    {
+        py::gil_scoped_release release;
+        int64_t last_key = std::numeric_limits<int64_t>::min(), last_slot = -1;
+        for (int64_t i = 0; i < n; ++i) {
+            int64_t k[3];
+            bool ok = true;
+            for (int a = 0; a < 3; ++a) {
+                const double q = std::floor(p[3 * i + a] * inv) + kKeyOffset;
+                ok = ok && q >= 0.0 && q < 2.0 * kKeyOffset;
+                k[a] = ok ? static_cast<int64_t>(q) : 0;
+            }
+            o[i] = 0;
+            if (!ok) continue;
+            const int64_t bkey = pack3(k[0] >> kBlockBits, k[1] >> kBlockBits, k[2] >> kBlockBits);
+            if (bkey != last_key) {  // consecutive points of a scan share blocks
+                const int64_t* f = std::lower_bound(keys, keys + nkeys, bkey);
+                last_key = bkey;
+                last_slot = (f != keys + nkeys && *f == bkey) ? slots[f - keys] : -1;
+            }
+            if (last_slot < 0 || last_slot >= rows) continue;
+            const int64_t local = (k[0] & kBlockMask) | ((k[1] & kBlockMask) << kBlockBits) |
+                                  ((k[2] & kBlockMask) << (2 * kBlockBits));
+            o[i] = cells[last_slot * kBlockCells + local];
+        }
+    }
+    return out;
+}
+
+// ------------------------------------------------------------------ survey voxels
+// The survey cloud's voxels: every point of every scan (at its final pose) goes into the
+// voxel of `voxel` metres holding it; a voxel keeps the sums for its mean position and
+// intensity, its first point's time and scan, its point count and how many scans hit it
+// (the noise test: a return no other scan confirms stands alone in its voxel). Memory grows
+// with the surface seen, not with the flight: a revisited voxel costs nothing more.
+
+constexpr int kVoxelBits = 21;  // per axis: ±2^20 voxels (±52 km at 5 cm)
+constexpr int64_t kVoxelHalf = int64_t(1) << (kVoxelBits - 1);
+
+struct VoxelSums {
+    double sx, sy, sz;  // sums of the points' offsets from the voxel's corner
+    double si;          // sum of intensity
+    double t_first;
+    int32_t scan_first, last_scan, count, scans;
+};
+
+class VoxelCloud {
+public:
+    explicit VoxelCloud(double voxel) : voxel_(voxel), inv_(1.0 / voxel) {
+        if (!(voxel > 0)) throw std::invalid_argument("voxel must be positive");
+    }
+
+    // Points (N, 3) with intensity and time; rows where `skip` is nonzero are left out.
+    void add(const carray<double>& pts, const carray<float>& inten, const carray<double>& times,
+             int64_t scan, const carray<uint8_t>& skip) {
+        const int64_t n = pts.ndim() == 2 ? pts.shape(0) : -1;
+        if (pts.ndim() != 2 || pts.shape(1) != 3 || inten.size() != n || times.size() != n ||
+            skip.size() != n)
+            throw std::invalid_argument("VoxelCloud.add: fields of different lengths");
+        if (scan < 0 || scan > std::numeric_limits<int32_t>::max())
+            throw std::invalid_argument("VoxelCloud.add: scan index out of range");
+        const double* p = pts.data();
+        const float* it = inten.data();
+        const double* t = times.data();
+        const uint8_t* sk = skip.data();
+        bool in_range = true;
+        {
+            py::gil_scoped_release release;
+            const int32_t s = static_cast<int32_t>(scan);
+            for (int64_t i = 0; i < n; ++i) {
+                if (sk[i]) continue;
+                int64_t k[3];
+                double off[3];
+                if (!cell_of(p + 3 * i, k, off)) {
+                    in_range = false;
+                    continue;
+                }
+                bool inserted;
+                int32_t& idx = index_.find_or_insert(pack_voxel(k), -1, inserted);
+                if (inserted) {
+                    idx = static_cast<int32_t>(sums_.size());
+                    sums_.push_back({0, 0, 0, 0, t[i], s, -1, 0, 0});
+                    for (int a = 0; a < 3; ++a)
+                        corners_.push_back(static_cast<double>(k[a]) * voxel_);
+                }
+                VoxelSums& v = sums_[static_cast<size_t>(idx)];
+                v.sx += off[0], v.sy += off[1], v.sz += off[2], v.si += it[i];
+                if (t[i] < v.t_first) v.t_first = t[i], v.scan_first = s;
+                v.count += 1;
+                if (v.last_scan != s) v.last_scan = s, v.scans += 1;
+            }
+        }
+        if (!in_range) throw std::invalid_argument("a point lies beyond the survey voxels' range");
+    }
+
+    // How many scans hit the voxel of each point (0: none).
+    py::array_t<int32_t> scans_at(const carray<double>& pts) const {
+        if (pts.ndim() != 2 || pts.shape(1) != 3) throw std::invalid_argument("points: (N, 3)");
+        const int64_t n = pts.shape(0);
+        py::array_t<int32_t> out(n);
+        int32_t* o = out.mutable_data();
+        const double* p = pts.data();
+        for (int64_t i = 0; i < n; ++i) {
+            int64_t k[3];
+            double off[3];
+            const int32_t* idx = cell_of(p + 3 * i, k, off) ? index_.find(pack_voxel(k)) : nullptr;
+            o[i] = idx ? sums_[static_cast<size_t>(*idx)].scans : 0;
+        }
+        return out;
+    }
+
+    // Mean position (float64), mean intensity, first time and scan, point and scan counts of
+    // every voxel hit by at least `min_scans` scans, in the order the voxels were first hit.
+    py::tuple voxels(int64_t min_scans) const {
+        size_t k = 0;
+        for (const VoxelSums& v : sums_) k += v.scans >= min_scans;
+        const auto K = static_cast<py::ssize_t>(k);
+        py::array_t<double> xyz({K, py::ssize_t(3)}), time(K);
+        py::array_t<float> inten(K);
+        py::array_t<int32_t> scan(K), count(K), scans(K);
+        double* X = xyz.mutable_data();
+        double* T = time.mutable_data();
+        float* I = inten.mutable_data();
+        int32_t *S = scan.mutable_data(), *C = count.mutable_data(), *N = scans.mutable_data();
+        size_t j = 0;
+        for (size_t i = 0; i < sums_.size(); ++i) {
+            const VoxelSums& v = sums_[i];
+            if (v.scans < min_scans) continue;
+            const double c = v.count;
+            X[3 * j] = corners_[3 * i] + v.sx / c;
+            X[3 * j + 1] = corners_[3 * i + 1] + v.sy / c;
+            X[3 * j + 2] = corners_[3 * i + 2] + v.sz / c;
+            I[j] = static_cast<float>(v.si / c);
+            T[j] = v.t_first;
+            S[j] = v.scan_first, C[j] = v.count, N[j] = v.scans;
+            ++j;
+        }
+        return py::make_tuple(xyz, inten, time, scan, count, scans);
+    }
+
+    // Points in voxels hit by fewer than `min_scans` scans (what the noise test removes).
+    int64_t points_below(int64_t min_scans) const {
+        int64_t n = 0;
+        for (const VoxelSums& v : sums_) n += v.scans < min_scans ? v.count : 0;
+        return n;
+    }
+
+    size_t size() const { return sums_.size(); }
+    // Bytes held: the voxel sums, their corners and the hash table's slots (load <= 1/2).
+    size_t bytes() const {
+        size_t slots = 16;
+        while (slots < 2 * (sums_.size() + 1)) slots <<= 1;
+        return sums_.capacity() * sizeof(VoxelSums) + corners_.capacity() * sizeof(double) +
+               slots * 2 * sizeof(int64_t);
+    }
+
+private:
+    static int64_t pack_voxel(const int64_t k[3]) {
+        return ((k[0] + kVoxelHalf) << (2 * kVoxelBits)) | ((k[1] + kVoxelHalf) << kVoxelBits) |
+               (k[2] + kVoxelHalf);
+    }
+
+    // The voxel of a point and the point's offset from its corner; false when out of range.
+    bool cell_of(const double* p, int64_t k[3], double off[3]) const {
+        for (int a = 0; a < 3; ++a) {
+            const double q = std::floor(p[a] * inv_);
+            if (!(q >= -double(kVoxelHalf) && q < double(kVoxelHalf))) return false;
+            k[a] = static_cast<int64_t>(q);
+            off[a] = p[a] - q * voxel_;
+        }
+        return true;
+    }
+
+    double voxel_, inv_;
+    FlatMap<int32_t> index_;
+    std::vector<VoxelSums> sums_;
+    std::vector<double> corners_;  // each voxel's corner (kept apart: the sums stay hot)
+};
+
 }  // namespace
 
 PYBIND11_MODULE(_grid_core, m) {
@@ -565,6 +922,9 @@ PYBIND11_MODULE(_grid_core, m) {
         .def_readonly("num_points", &ScanCells::num_points)
         .def_property_readonly("num_free", [](const ScanCells& s) { return s.free_cells.size(); })
         .def_property_readonly("num_hit", [](const ScanCells& s) { return s.hit_cells.size(); })
+        .def_property_readonly("num_void", [](const ScanCells& s) { return s.void_cells.size(); })
+        .def_property_readonly("void_keys",
+                               [](const ScanCells& s) { return cell_keys(s, s.void_cells); })
         .def_property_readonly("missing_free",
                                [](const ScanCells& s) { return to_array(s.missing_free); })
         .def_property_readonly("missing_hit",
@@ -575,9 +935,32 @@ PYBIND11_MODULE(_grid_core, m) {
                                [](const ScanCells& s) { return cell_keys(s, s.hit_cells); });
     m.def("cast_points", &cast_points, py::arg("points"), py::arg("origin"), py::arg("max_range"),
           py::arg("inv"), py::arg("free_ray_voxel"), py::arg("step"), py::arg("bkeys"),
+          py::arg("void_margin") = 1.0f, py::arg("void_fraction") = 0.0f, py::arg("near_hit") = 1,
           "Free and hit cells of a raw cloud (finite filter, max_range truncation) and the pool "
           "blocks they lack (GIL released).");
+    m.def("classify_cells", &classify_cells, py::arg("void_pool"), py::arg("hit_pool"),
+          py::arg("bkeys"), py::arg("bslot"), py::arg("slot_bkey"), py::arg("nblocks"),
+          py::arg("min_void"), py::arg("ratio"), py::arg("guard"),
+          "1 in each dynamic cell: seen through by at least min_void scans and ratio times as "
+          "many as hit it, with no surface neighbour (hit over guard times as often as seen "
+          "through, plus one); else 0 (GIL released).");
+    m.def("lookup_cells", &lookup_cells, py::arg("points"), py::arg("inv"), py::arg("pool"),
+          py::arg("bkeys"), py::arg("bslot"),
+          "The uint8 pool value of each point's cell, 0 where no block holds it.");
+    py::class_<VoxelCloud>(m, "VoxelCloud",
+                           "Voxel sums of the survey cloud: mean position and intensity, first "
+                           "time and scan, points and scans per voxel.")
+        .def(py::init<double>(), py::arg("voxel"))
+        .def("add", &VoxelCloud::add, py::arg("points"), py::arg("intensity"), py::arg("times"),
+             py::arg("scan"), py::arg("skip"))
+        .def("scans_at", &VoxelCloud::scans_at, py::arg("points"))
+        .def("voxels", &VoxelCloud::voxels, py::arg("min_scans"))
+        .def("points_below", &VoxelCloud::points_below, py::arg("min_scans"))
+        .def_property_readonly("bytes", &VoxelCloud::bytes)
+        .def("__len__", &VoxelCloud::size);
     m.def("apply_scan", &apply_scan, py::arg("scan"), py::arg("pool"), py::arg("bkeys"),
           py::arg("bslot"), py::arg("l_miss"), py::arg("l_hit"), py::arg("l_min"), py::arg("l_max"),
-          "Clamped log-odds updates of a cast scan into the pool (GIL released).");
+          py::arg("void_pool") = py::none(), py::arg("hit_pool") = py::none(),
+          "Clamped log-odds updates of a cast scan into the pool, and one more scan of evidence "
+          "in each seen-through and hit cell of the uint16 pools when given (GIL released).");
 }

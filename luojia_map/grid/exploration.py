@@ -25,6 +25,8 @@ def get_occupancy_builder(config: OccupancyConfig) -> TimedOccupancy:
         prob_hit=config.prob_hit,
         prob_miss=config.prob_miss,
         max_range=config.max_range,
+        void_margin=config.void_margin,
+        void_fraction=config.void_fraction,
     )
     return TimedOccupancy(grid)
 

@@ -33,6 +33,13 @@ MID-360 scan near 1.5 ms (measured on the simulator's lab, see benchmarks/bench_
 Sampling can skip a cell a ray only clips at a corner; other rays cover it, and it only ever
 leaves a cell unknown, never wrong. The numpy reference of the caster is a test oracle
 (``tests/reference/occupancy.py``).
+
+Beside the log-odds every cell counts its evidence, for the survey's dynamic-object test
+(DUFOMap's rule, Duberg et al., RA-L 2024: space a ray saw through is empty, so whatever lies
+there at another time moved): the scans that *saw through* it (a ray sample more than
+``void_margin`` cells short of its return, in no cell next to one of the scan's hits, so
+range noise and a surface the ray grazes never count) and the scans that hit it. The log-odds
+cannot tell this: a walker's trail is hit a few times and missed a few, and stays occupied.
 """
 
 from __future__ import annotations
@@ -92,6 +99,9 @@ class OccupancyGrid:
         *,
         free_ray_voxel: float | None = None,
         ray_step: float | None = None,
+        void_margin: float = 1.0,
+        void_fraction: float = 0.0,
+        near_hit: int = 1,
     ) -> None:
         if not resolution > 0:
             raise ValueError("resolution must be positive")
@@ -105,6 +115,9 @@ class OccupancyGrid:
             2.0 * self.resolution if free_ray_voxel is None else float(free_ray_voxel)
         )
         self.ray_step = 0.5 * self.resolution if ray_step is None else float(ray_step)
+        self.void_margin = float(void_margin)  # cells
+        self.near_hit = int(near_hit)  # cells
+        self.void_fraction = float(void_fraction)
         self.l_hit, self.l_miss = logit(prob_hit), logit(prob_miss)
         self.l_min, self.l_max = logit(clamp_min), logit(clamp_max)
         # OctoMap's coordToKey multiplies by 1/res; doing the same keeps keys identical.
@@ -113,6 +126,8 @@ class OccupancyGrid:
         self._bslot = np.zeros(0, np.int64)  # pool slot of each sorted block key
         self._slot_bkey = np.zeros(0, np.int64)  # block key of each slot
         self._pool = np.full((0, _BLOCK_CELLS), np.nan, np.float32)  # log-odds, NaN = unknown
+        self._void = np.zeros((0, _BLOCK_CELLS), np.uint16)  # scans that saw through a cell
+        self._hits = np.zeros((0, _BLOCK_CELLS), np.uint16)  # scans that hit it
         self._nblocks = 0
         self.num_scans = 0
         self.num_points = 0
@@ -185,6 +200,8 @@ class OccupancyGrid:
             slot_bkey = np.zeros(cap, np.int64)
             slot_bkey[: self._nblocks] = self._slot_bkey[: self._nblocks]
             self._pool, self._slot_bkey = pool, slot_bkey
+            self._void = _grown(self._void, cap, self._nblocks)
+            self._hits = _grown(self._hits, cap, self._nblocks)
         slots = np.arange(self._nblocks, need, dtype=np.int64)
         self._slot_bkey[slots] = new_bkeys
         self._nblocks = need
@@ -232,12 +249,15 @@ class OccupancyGrid:
         self.num_points += cells.num_points
         self._apply(cells)
 
-    def _cast_args(self) -> tuple[float, float, float, np.ndarray]:
+    def _cast_args(self) -> tuple[float, float, float, np.ndarray, float, float, int]:
         return (
             self._inv,
             self.free_ray_voxel,
             float(np.float32(self.ray_step * self._inv)),
             self._bkeys,
+            self.void_margin,
+            self.void_fraction,
+            self.near_hit,
         )
 
     def _apply(self, cells: Any) -> None:
@@ -256,6 +276,8 @@ class OccupancyGrid:
             self.l_hit,
             self.l_min,
             self.l_max,
+            self._void,
+            self._hits,
         )
         self.num_updates += cells.num_free + cells.num_hit
 
@@ -283,6 +305,31 @@ class OccupancyGrid:
         out[ok] = np.where(np.isnan(val), UNKNOWN, np.where(val >= 0, OCCUPIED, FREE))
         return out
 
+    def evidence(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Keys (M, 3) of every known cell, with the scans that saw through it and hit it."""
+        pool = self._pool[: self._nblocks]
+        slot, local = np.nonzero(~np.isnan(pool))
+        base = unpack_keys(self._slot_bkey[slot]) << _BB
+        off = np.stack([local & (_BS - 1), (local >> _BB) & (_BS - 1), local >> 2 * _BB], axis=1)
+        return base + off, self._void[slot, local], self._hits[slot, local]
+
+    def dynamic_cells(self, min_scans: int, ratio: float, guard: float) -> CellFlags:
+        """The cells where a return at any time was a moving object (compiled
+        ``classify_cells``): seen through by at least ``min_scans`` scans and ``ratio`` times
+        as many as hit them, next to no surface (a cell hit over ``guard`` times as often as
+        seen through, plus one)."""
+        flags = grid_core.classify_cells(
+            self._void, self._hits, self._bkeys, self._bslot, self._slot_bkey, self._nblocks,
+            int(min_scans), float(ratio), float(guard),
+        )  # fmt: skip
+        return CellFlags(self, flags)
+
+    def set_cells(self, keys: np.ndarray, logodds: float) -> None:
+        """Set known cells (OctoMap keys (N, 3)) to a log-odds value; NaN makes them unknown."""
+        keys = np.asarray(keys, np.int64).reshape(-1, 3)
+        if len(keys):
+            self._pool.reshape(-1)[self._addresses(keys)] = np.float32(logodds)
+
     @property
     def num_known(self) -> int:
         return int((~np.isnan(self._pool[: self._nblocks])).sum())
@@ -299,3 +346,28 @@ class OccupancyGrid:
         states[idx[:, 0], idx[:, 1], idx[:, 2]] = np.where(lo >= 0, OCCUPIED, FREE)
         origin = (kmin - KEY_OFFSET).astype(float) * self.resolution
         return DenseGrid(origin=origin, resolution=self.resolution, states=states)
+
+
+def _grown(pool: np.ndarray, rows: int, used: int) -> np.ndarray:
+    """A zeroed evidence pool of ``rows`` blocks holding the first ``used`` of ``pool``."""
+    out = np.zeros((rows, _BLOCK_CELLS), pool.dtype)
+    out[:used] = pool[:used]
+    return out
+
+
+class CellFlags:
+    """A per-cell flag over a grid's blocks (taken at one moment: do not grow the grid)."""
+
+    def __init__(self, grid: OccupancyGrid, flags: np.ndarray) -> None:
+        self._inv = grid._inv
+        self._bkeys, self._bslot = grid._bkeys, grid._bslot
+        self._flags = flags
+
+    def at(self, points: np.ndarray) -> np.ndarray:
+        """The flag of each world point's cell (False where the grid has no cell)."""
+        pts = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+        return grid_core.lookup_cells(pts, self._inv, self._flags, self._bkeys, self._bslot) > 0
+
+    @property
+    def count(self) -> int:
+        return int(np.count_nonzero(self._flags))

@@ -9,6 +9,12 @@ import numpy as np
 from luojia_map.types import LidarScan
 
 
+def noise_tagged(tag: np.ndarray) -> np.ndarray:
+    """Returns whose Livox tag marks them noise: spatial (bits 0-1) or intensity (bits 2-3)
+    confidence 01, high-confidence noise in the livox_ros_driver2 point format."""
+    return ((tag & 0x03) == 0x01) | ((tag & 0x0C) == 0x04)
+
+
 @dataclass
 class ScanFilter:
     """Per-scan point filter: blind range, max range, Livox noise tags, every Nth point.
@@ -31,8 +37,7 @@ class ScanFilter:
         if self.max_range is not None:
             keep &= r2 <= self.max_range * self.max_range
         if self.drop_noise_tags:
-            t = scan.tag
-            keep &= ((t & 0x03) != 0x01) & ((t & 0x0C) != 0x04)
+            keep &= ~noise_tagged(scan.tag)
         if self.every_nth > 1:
             idx = np.flatnonzero(keep)[:: self.every_nth]
             return scan.select(idx)

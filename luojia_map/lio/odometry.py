@@ -56,6 +56,7 @@ class ScanResult:
     min_eig: float  # λmin of the 6×6 HᵀH (nan when there was no update)
     min_eig_pos: float  # λmin of the translation block of HᵀH divided by the residual count
     timings_ms: dict[str, float] = field(default_factory=dict)
+    point_times: np.ndarray | None = None  # (N,) each world point's time (with points_world)
 
 
 def _add_times(total: dict[str, float], more: dict[str, float]) -> None:
@@ -206,6 +207,7 @@ class LioOdometry:
             min_eig=min_eig,
             min_eig_pos=min_eig_pos,
             timings_ms=tm,
+            point_times=prepared.times if self.keep_points else None,
         )
 
     def _prepare(self, scan: LidarScan) -> PreparedScan | None:

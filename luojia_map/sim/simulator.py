@@ -26,7 +26,9 @@ from luojia_map.sensors import (
     MID360_R_LI,
     MID360_T_LI,
 )
+from luojia_map.sim.effects import occlude_by_people, stray_returns
 from luojia_map.sim.mid360 import Mid360Pattern
+from luojia_map.sim.people import People, people_for
 from luojia_map.sim.scenes import SCENES, Scene, get_scene
 from luojia_map.sim.trajectory import PROFILES, Flight, State
 from luojia_map.types import STANDARD_GRAVITY, ImuSample, LidarScan, Trajectory, format_tum
@@ -66,6 +68,13 @@ class SimOptions:
     # Fraction of returns replaced by spurious near-range "dust" returns tagged NOISE_TAG
     # (off by default: the geometry tests and estimators get clean returns).
     noise_rate: float = 0.0
+    # Fraction of returns whose range is off by up to ``stray_range`` either way, untagged:
+    # the mixed-pixel returns of edges and the dust a real MID-360 reports as surface
+    # (sim/effects.py; off by default, the survey tests turn it on: 0.001 is realistic).
+    stray_rate: float = 0.0
+    stray_range: float = 0.5  # m
+    # People walking through the scene (sim/people.py); 0 = a static site.
+    people: int = 0
     rest: float = 2.0  # seconds at rest before the flight starts
     epoch: float = 1.7e9  # recording start time (s), integer so stamps stay on the ns grid
     imu_rate: float = MID360_IMU_RATE
@@ -92,6 +101,7 @@ class Simulation:
     t_LI: np.ndarray = field(default_factory=lambda: MID360_T_LI.copy())  # noqa: N815
     R_LI: np.ndarray = field(default_factory=lambda: MID360_R_LI.copy())
     frame_id: str = "livox_frame"
+    people: People | None = None  # walkers in the scene (SimOptions.people), None: static
 
     def __post_init__(self) -> None:
         opt = self.options
@@ -225,19 +235,26 @@ class Simulation:
         normal = hit["primitive_normals"].numpy().astype(np.float64)
         found = np.isfinite(t_hit)
         prim = np.where(found, prim, 0)
+        albedo = self.scene.albedo[prim]
+        if self.people is not None:
+            t_hit, normal, albedo, found = occlude_by_people(
+                self.people, origin, d_W, tau, t_hit, normal, albedo
+            )
 
         rng = np.random.default_rng([self.seed, 1, k])
         n = len(t_hit)
         r = np.where(found, t_hit, 0.0)
         if opt.range_noise > 0:
             r = r + rng.normal(0.0, opt.range_noise, n)
+        if opt.stray_rate > 0:
+            r = stray_returns(r, found, opt.stray_rate, opt.stray_range, (self.seed, k))
         cos_inc = np.abs(np.einsum("ij,ij->i", d_W, normal))
         p_drop = opt.dropout + opt.grazing_dropout * (cos_inc < 0.08)
         drop = rng.random(n) < p_drop
         drop[-1] = False  # keep the frame's last firing, so the scan end time is the nominal one
         valid = found & (r >= MID360_MIN_RANGE) & (r <= MID360_MAX_RANGE) & ~drop
 
-        refl = 255.0 * self.scene.albedo[prim] * (0.25 + 0.75 * cos_inc)
+        refl = 255.0 * albedo * (0.25 + 0.75 * cos_inc)
         refl = np.clip(np.round(refl + rng.normal(0.0, 2.0, n)), 1.0, 255.0)
         tag = np.zeros(n, np.uint8)
         if opt.noise_rate > 0:
@@ -342,6 +359,7 @@ def simulate(
         duration=float(duration),
         seed=int(seed),
         options=opt,
+        people=people_for(scene, opt.people, int(seed)),
     )
 
 

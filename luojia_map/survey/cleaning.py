@@ -1,0 +1,42 @@
+"""``report.json["cleaning"]``: what the final pass removed from each map, and why.
+
+Three reasons, counted per map: ``tagged`` (the Livox tag's noise bits, dropped before the
+estimator, so every map loses them), ``noise`` (returns no other scan confirms: their voxel
+was hit by fewer than ``survey.min_scans`` scans) and ``dynamic`` (returns in space other
+scans saw through: DUFOMap's rule, the grid's free-space evidence).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class MapCleaning:
+    """One map's count before cleaning, its removals and what is left."""
+
+    before: int
+    noise: int
+    dynamic: int
+    after: int
+    unit: str  # "points", "voxels" or "cells"
+
+
+@dataclass(frozen=True)
+class CleaningReport:
+    """The cleaning of the survey cloud, the thinned map and the occupancy grid."""
+
+    tagged_points: int  # Livox-tagged noise returns dropped from the input (all maps)
+    survey: MapCleaning
+    map: MapCleaning
+    occupancy: MapCleaning | None  # None: no grid
+    grid_rebuilt: bool  # the grid was cast again from the store at the final poses
+    store_points: int  # points the store held (every deskewed scan)
+    store_mb: float  # its size on disk
+    final_pass_s: float  # wall time of the final pass (grid rebuild included)
+    rules: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)

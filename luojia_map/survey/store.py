@@ -1,0 +1,128 @@
+"""The scan store: every deskewed scan of a run, streamed to disk, read back one at a time.
+
+``luojia map`` appends each scan as the estimator finishes it: the points in the IMU body
+frame at the scan's end (float32), each point's time after that end (float32 s) and its
+intensity (float32), with the scan's index, end time and odometry pose kept in a small index.
+The final pass (:mod:`luojia_map.survey.final_pass`) reads the scans back in order and places
+them at their *final* poses, which loop closure may have changed: nothing about a scan's
+place in the world is frozen into the store. Memory stays flat (a scan is written and
+forgotten); the disk holds 20 bytes per point, 2 MB/s of MID-360 flight at the default
+``preprocess.every_nth = 2`` (about 120 MB per minute). The store lives in the output
+folder's staging area and is removed when the run ends, however it ends.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: One stored point.
+RECORD = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("dt", "<f4"), ("i", "<f4")])
+
+
+@dataclass(frozen=True)
+class StoredScan:
+    """One scan read back from the store."""
+
+    index: int  # the scan's index in the run (scans.csv row, survey.ply ``scan``)
+    stamp: float  # end time (recording clock); the body frame is the IMU's at this time
+    points: np.ndarray  # (N, 3) float64, IMU body frame at ``stamp``
+    times: np.ndarray  # (N,) float64 absolute point times (recording clock)
+    intensity: np.ndarray  # (N,) float32
+
+    def world(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The points in the world at body pose (R, p)."""
+        return self.points @ np.asarray(R, float).T + np.asarray(p, float)
+
+
+class ScanStore:
+    """Append-only on-disk store of a run's deskewed scans (see the module doc)."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._path = self.folder / "points.bin"
+        self._file = self._path.open("wb")
+        self._stamps: list[float] = []
+        self._R: list[np.ndarray] = []
+        self._p: list[np.ndarray] = []
+        self._counts: list[int] = []
+        self._reach: list[float] = []  # each scan's farthest point from the body origin
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def append(
+        self,
+        stamp: float,
+        R: np.ndarray,
+        p: np.ndarray,
+        points_world: np.ndarray,
+        times: np.ndarray,
+        intensity: np.ndarray,
+    ) -> None:
+        """Store one scan given in the world at its odometry pose (R, p) at ``stamp``."""
+        R = np.asarray(R, float)
+        p = np.asarray(p, float)
+        body = (np.asarray(points_world, float).reshape(-1, 3) - p) @ R
+        rec = np.empty(len(body), RECORD)
+        rec["x"], rec["y"], rec["z"] = body[:, 0], body[:, 1], body[:, 2]
+        rec["dt"] = np.asarray(times, float) - stamp
+        rec["i"] = intensity
+        self._file.write(rec.tobytes())
+        self._stamps.append(float(stamp))
+        self._R.append(R.copy())
+        self._p.append(p.copy())
+        self._counts.append(len(body))
+        self._reach.append(float(np.sqrt((body**2).sum(axis=1).max())) if len(body) else 0.0)
+
+    @property
+    def stamps(self) -> np.ndarray:
+        return np.array(self._stamps, float)
+
+    def odometry_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pose (R (n, 3, 3), p (n, 3)) each scan was stored with."""
+        n = len(self)
+        return np.array(self._R, float).reshape(n, 3, 3), np.array(self._p, float).reshape(n, 3)
+
+    @property
+    def reach(self) -> np.ndarray:
+        """(n,) each scan's farthest point from its body origin (m)."""
+        return np.array(self._reach, float)
+
+    @property
+    def num_points(self) -> int:
+        return int(sum(self._counts))
+
+    @property
+    def disk_bytes(self) -> int:
+        return self.num_points * RECORD.itemsize
+
+    def scans(self) -> Iterator[StoredScan]:
+        """Every scan in order, read one at a time."""
+        self._file.flush()
+        offset = 0
+        with self._path.open("rb") as fh:
+            for k, n in enumerate(self._counts):
+                fh.seek(offset)
+                rec = np.fromfile(fh, RECORD, count=n)
+                offset += n * RECORD.itemsize
+                stamp = self._stamps[k]
+                pts = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float64)
+                yield StoredScan(k, stamp, pts, stamp + rec["dt"].astype(np.float64), rec["i"])
+
+    def close(self) -> None:
+        """Close and delete the store's files."""
+        if not self._file.closed:
+            self._file.close()
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    def __enter__(self) -> ScanStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

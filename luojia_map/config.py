@@ -168,6 +168,10 @@ class SurveyConfig:
 
     enabled: bool = True  # write survey.ply and clean map.ply / occupancy.bt (off: as before)
     voxel: float = 0.05  # m; survey.ply keeps the mean of each voxel's points (0: every point)
+    smooth: bool = True  # move each voxel mean onto its flat neighbourhood's plane (the
+    # voxel's faces cut range noise into slabs; survey/surface.py)
+    flatness: float = 0.2  # ... where its 3x3x3 voxels' smallest scatter eigenvalue is under
+    # this share of the middle one (a plane, not an edge or a corner)
     confirm_voxel: float = 0.05  # m; with voxel 0, the voxel the noise test counts scans in
     min_scans: int = 2  # noise: a voxel no other scan confirms (hit by fewer scans) is dropped
     drop_tagged_noise: bool = True  # Livox tag noise bits: spatial (bits 0-1) or intensity

@@ -771,6 +771,43 @@ py::array_t<uint8_t> lookup_cells(const carray<double>& points, double inv,
 // with the surface seen, not with the flight: a revisited voxel costs nothing more.
 
 constexpr int kVoxelBits = 21;  // per axis: ±2^20 voxels (±52 km at 5 cm)
+
+// Eigenvalues (ascending) and the eigenvector of the smallest of a symmetric 3×3 matrix,
+// by cyclic Jacobi rotations (a few sweeps reach double precision for 3×3).
+void smallest_eigen(double a[3][3], double lam[3], double vec[3]) {
+    double v[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    for (int sweep = 0; sweep < 12; ++sweep) {
+        const double off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
+        if (off < 1e-30) break;
+        for (int p = 0; p < 2; ++p)
+            for (int q = p + 1; q < 3; ++q) {
+                if (std::fabs(a[p][q]) < 1e-300) continue;
+                const double theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                const double t =
+                    (theta >= 0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
+                const double c = 1.0 / std::sqrt(t * t + 1.0), s = t * c;
+                for (int k = 0; k < 3; ++k) {  // A <- A J (columns p, q)
+                    const double akp = a[k][p], akq = a[k][q];
+                    a[k][p] = c * akp - s * akq;
+                    a[k][q] = s * akp + c * akq;
+                }
+                for (int k = 0; k < 3; ++k) {  // A <- J^T A (rows p, q)
+                    const double apk = a[p][k], aqk = a[q][k];
+                    a[p][k] = c * apk - s * aqk;
+                    a[q][k] = s * apk + c * aqk;
+                }
+                for (int k = 0; k < 3; ++k) {
+                    const double vkp = v[k][p], vkq = v[k][q];
+                    v[k][p] = c * vkp - s * vkq;
+                    v[k][q] = s * vkp + c * vkq;
+                }
+            }
+    }
+    int order[3] = {0, 1, 2};
+    std::sort(order, order + 3, [&](int i, int j) { return a[i][i] < a[j][j]; });
+    for (int i = 0; i < 3; ++i) lam[i] = a[order[i]][order[i]];
+    for (int k = 0; k < 3; ++k) vec[k] = v[k][order[0]];
+}
 constexpr int64_t kVoxelHalf = int64_t(1) << (kVoxelBits - 1);
 
 struct VoxelSums {
@@ -847,7 +884,7 @@ public:
 
     // Mean position (float64), mean intensity, first time and scan, point and scan counts of
     // every voxel hit by at least `min_scans` scans, in the order the voxels were first hit.
-    py::tuple voxels(int64_t min_scans) const {
+    py::tuple voxels(int64_t min_scans, double flatness) const {
         size_t k = 0;
         for (const VoxelSums& v : sums_) k += v.scans >= min_scans;
         const auto K = static_cast<py::ssize_t>(k);
@@ -863,9 +900,8 @@ public:
             const VoxelSums& v = sums_[i];
             if (v.scans < min_scans) continue;
             const double c = v.count;
-            X[3 * j] = corners_[3 * i] + v.sx / c;
-            X[3 * j + 1] = corners_[3 * i + 1] + v.sy / c;
-            X[3 * j + 2] = corners_[3 * i + 2] + v.sz / c;
+            mean(i, X + 3 * j);
+            if (flatness > 0) onto_plane(i, min_scans, flatness, X + 3 * j);
             I[j] = static_cast<float>(v.si / c);
             T[j] = v.t_first;
             S[j] = v.scan_first, C[j] = v.count, N[j] = v.scans;
@@ -891,6 +927,46 @@ public:
     }
 
 private:
+    void mean(size_t i, double out[3]) const {
+        const VoxelSums& v = sums_[i];
+        out[0] = corners_[3 * i] + v.sx / v.count;
+        out[1] = corners_[3 * i + 1] + v.sy / v.count;
+        out[2] = corners_[3 * i + 2] + v.sz / v.count;
+    }
+
+    // survey/surface.py's rule: the mean moved onto the plane of the count-weighted means of
+    // its 3×3×3 confirmed voxels, when their smallest scatter eigenvalue is under `flatness`
+    // times the middle one.
+    void onto_plane(size_t i, int64_t min_scans, double flatness, double x[3]) const {
+        int64_t k[3];
+        for (int a = 0; a < 3; ++a) k[a] = std::llround(corners_[3 * i + a] * inv_);
+        double w = 0, s1[3] = {0, 0, 0}, s2[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
+        for (int dx = -1; dx <= 1; ++dx)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dz = -1; dz <= 1; ++dz) {
+                    const int64_t q[3] = {k[0] + dx, k[1] + dy, k[2] + dz};
+                    const int32_t* idx = index_.find(pack_voxel(q));
+                    if (!idx || sums_[static_cast<size_t>(*idx)].scans < min_scans) continue;
+                    double m[3];
+                    mean(static_cast<size_t>(*idx), m);
+                    const double c = sums_[static_cast<size_t>(*idx)].count;
+                    w += c;
+                    for (int a = 0; a < 3; ++a) {
+                        s1[a] += c * m[a];
+                        for (int b = 0; b < 3; ++b) s2[a][b] += c * m[a] * m[b];
+                    }
+                }
+        if (w <= 0) return;
+        double cen[3], cov[3][3], lam[3], n[3];
+        for (int a = 0; a < 3; ++a) cen[a] = s1[a] / w;
+        for (int a = 0; a < 3; ++a)
+            for (int b = 0; b < 3; ++b) cov[a][b] = s2[a][b] / w - cen[a] * cen[b];
+        smallest_eigen(cov, lam, n);
+        if (!(lam[0] < flatness * lam[1])) return;
+        const double off = (x[0] - cen[0]) * n[0] + (x[1] - cen[1]) * n[1] + (x[2] - cen[2]) * n[2];
+        for (int a = 0; a < 3; ++a) x[a] -= off * n[a];
+    }
+
     static int64_t pack_voxel(const int64_t k[3]) {
         return ((k[0] + kVoxelHalf) << (2 * kVoxelBits)) | ((k[1] + kVoxelHalf) << kVoxelBits) |
                (k[2] + kVoxelHalf);
@@ -954,7 +1030,7 @@ PYBIND11_MODULE(_grid_core, m) {
         .def("add", &VoxelCloud::add, py::arg("points"), py::arg("intensity"), py::arg("times"),
              py::arg("scan"), py::arg("skip"))
         .def("scans_at", &VoxelCloud::scans_at, py::arg("points"))
-        .def("voxels", &VoxelCloud::voxels, py::arg("min_scans"))
+        .def("voxels", &VoxelCloud::voxels, py::arg("min_scans"), py::arg("flatness") = 0.0)
         .def("points_below", &VoxelCloud::points_below, py::arg("min_scans"))
         .def_property_readonly("bytes", &VoxelCloud::bytes)
         .def("__len__", &VoxelCloud::size);

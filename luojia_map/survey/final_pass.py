@@ -12,7 +12,10 @@ configuration, and reads the store scan by scan:
    dynamic_cells`): a return in a cell other scans saw through is a moving object;
 3. **the survey voxels** (:class:`_grid_core.VoxelCloud`): the other returns are averaged per
    ``survey.voxel``; a voxel fewer than ``survey.min_scans`` scans hit is noise (a stray
-   return no other scan confirms). With ``survey.voxel = 0`` every point is kept: a second
+   return no other scan confirms); with ``survey.smooth`` each mean is moved onto the plane
+   of its flat neighbourhood (range noise averaged across voxels: a voxel's faces cut the
+   2 cm noise into slabs, so a lone mean sits off the surface; the compiled rule is the one
+   of the test oracle ``tests/reference/surface.py``). With ``survey.voxel = 0`` every point is kept: a second
    read of the store writes the points whose ``survey.confirm_voxel`` passed the test;
 4. **map.ply**: the survey voxels merged per ``map.voxel`` (the mean of the same points);
 5. **the grid cleaned**: an occupied cell holding no survey point is cleared, to free where
@@ -92,7 +95,8 @@ def final_pass(
     )
     voxels, dyn_map, dynamic_points = _accumulate(store, poses, config, dynamic)
     noise_points = int(voxels.points_below(sv.min_scans))
-    xyz, inten, t, scan, count, _ = voxels.voxels(sv.min_scans)
+    flat = sv.flatness if sv.smooth and sv.voxel > 0 else 0.0
+    xyz, inten, t, scan, count, _ = voxels.voxels(sv.min_scans, flat)
     if sv.voxel > 0:
         cloud: SurveyCloud | None = SurveyCloud(xyz, inten, t, scan.astype(np.int64))
         map_pts, map_int = merge_voxels(xyz, inten, count, config.map.voxel)

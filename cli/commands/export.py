@@ -57,6 +57,18 @@ def export_command(
             "(map_x,map_y,map_z,survey_x,survey_y,survey_z) fitted as a similarity.",
         ),
     ] = None,
+    cloud: Annotated[
+        str | None,
+        typer.Option(
+            "--cloud",
+            help="Which cloud of a map folder: survey (survey.ply, the default when present) "
+            "or thinned (map.ply).",
+        ),
+    ] = None,
+    crs: Annotated[
+        str | None,
+        typer.Option("--crs", help="Coordinate system for .las/.laz headers, as EPSG:NNNN."),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")] = False,
 ) -> None:
     """Export a map in the format of the output file's suffix."""
@@ -82,6 +94,8 @@ def export_command(
         resolution=resolution,
         transform=tr,
         force=force,
+        cloud=cloud,
+        crs=crs,
     )
     for w in result.warnings:
         err_console.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)

@@ -1,8 +1,11 @@
 """Export a map to the files surveyors' tools open; the format comes from the suffix.
 
-Sources: a ``luojia map`` output folder (``map.ply`` for points, ``occupancy.bt`` for cells,
-each standing in for the other when absent), a point cloud (PLY/PCD/LAS/LAZ), or an OctoMap
-``.bt``/``.ot`` (points = occupied cell centres). An ``.ot`` written from a ``.bt`` or a
+Sources: a ``luojia map`` output folder (its survey cloud ``survey.ply`` for points when it
+has one, ``--cloud thinned`` for ``map.ply``; ``occupancy.bt`` for cells, each standing in for
+the other when absent), a point cloud (PLY/PCD/LAS/LAZ; a survey.ply keeps its times and
+scans), or an OctoMap ``.bt``/``.ot`` (points = occupied cell centres). Survey clouds go to
+LAS/LAZ 1.4 with ``gps_time``, the scan as point source and an optional ``crs``
+(:mod:`.survey_las`); to PLY as survey.ply again. An ``.ot`` written from a ``.bt`` or a
 cloud carries the clamping log-odds (0.971 / 0.1192): the probabilities were not kept.
 """
 
@@ -16,6 +19,7 @@ import numpy as np
 
 from luojia_map.errors import InputError
 from luojia_map.export.clouds import write_las, write_pcd, write_ply
+from luojia_map.export.survey_las import parse_crs, write_survey_las
 from luojia_map.export.slices import (
     SliceImage,
     draw_slice,
@@ -34,8 +38,16 @@ from luojia_map.grid.load import (
     load_grid_info,
 )
 from luojia_map.outputs import refuse_overwrite
+from luojia_map.survey.cloud import (
+    SURVEY_FILE,
+    SurveyCloud,
+    is_survey_ply,
+    read_survey,
+    write_survey,
+)
 
 POINT_FORMATS = ("ply", "pcd", "las", "laz")
+CLOUDS = ("survey", "thinned")
 GRID_FORMATS = ("bt", "ot", "pgm", "png")
 FORMATS = POINT_FORMATS + GRID_FORMATS
 BARE_CLOUD_WARNING = "a bare cloud has no rays: only occupied cells"
@@ -122,17 +134,26 @@ def export_map(
     resolution: float | None = None,
     transform: str | os.PathLike[str] | Transform | None = None,
     force: bool = False,
+    cloud: str | None = None,
+    crs: str | None = None,
 ) -> ExportResult:
     """Write ``source`` as ``out``; nothing is overwritten without ``force``.
 
     ``resolution`` matters for grid formats from a cloud (default 0.1 m) or to resample a
     ``.bt``; ``height`` (metres, in the output frame) picks the slice of ``.pgm``/``.png``.
+    ``cloud`` picks a map folder's cloud (``survey``, the default when it has one, or
+    ``thinned``); ``crs`` (``EPSG:NNNN``) goes into a LAS/LAZ header.
     """
     f = format_of(out, fmt)
+    _check_options(source, f, cloud, crs)
     paths = output_paths(out, f)
     refuse_overwrite(paths, force)
     tr = load_transform(transform) if isinstance(transform, str | os.PathLike) else transform
     result = ExportResult(paths=paths, format=f, count=0, transform=tr)
+    survey = _survey_source(source, cloud) if f in POINT_FORMATS else None
+    if survey is not None:
+        result.count = _export_survey(survey, out, f, tr, crs, ascii)
+        return result
     if f in POINT_FORMATS:
         pts, inten = map_points(source)
         if tr is not None:
@@ -141,6 +162,8 @@ def export_map(
             write_ply(out, pts, inten, ascii=ascii)
         elif f == "pcd":
             write_pcd(out, pts, inten)
+        elif crs is not None:
+            write_survey_las(out, _as_survey(pts, inten), crs)
         else:
             write_las(out, pts, inten, compress=f == "laz")
         result.count = len(pts)
@@ -177,6 +200,64 @@ def export_map(
             f"the slice at z = {result.slice.height:.2f} m has no occupied cells"
         )
     return result
+
+
+def _check_options(
+    source: str | os.PathLike[str], f: str, cloud: str | None, crs: str | None
+) -> None:
+    """Refuse options that contradict each other or the source, before any work."""
+    if cloud is not None:
+        if cloud not in CLOUDS:
+            raise InputError(f"--cloud {cloud!r}: choose one of {', '.join(CLOUDS)}")
+        if not Path(source).is_dir():
+            raise InputError("--cloud picks one of a map folder's clouds: give a map folder")
+        if f not in POINT_FORMATS:
+            raise InputError(f"--cloud exports points: .{f} is a grid format")
+        if cloud == "survey" and not (Path(source) / SURVEY_FILE).is_file():
+            raise InputError(f"{source}: no {SURVEY_FILE} (mapped with survey.enabled off?)")
+    if crs is not None:
+        if f not in ("las", "laz"):
+            raise InputError(f"--crs is written into LAS/LAZ headers only, not .{f}")
+        parse_crs(crs)
+
+
+def _survey_source(source: str | os.PathLike[str], cloud: str | None) -> Path | None:
+    """The survey cloud to export, or None (the thinned map, a plain cloud, a grid)."""
+    p = Path(source)
+    if p.is_dir():
+        path = p / SURVEY_FILE
+        return path if cloud != "thinned" and path.is_file() else None
+    return p if p.suffix.lower() == ".ply" and p.is_file() and is_survey_ply(p) else None
+
+
+def _export_survey(
+    path: Path,
+    out: str | os.PathLike[str],
+    f: str,
+    tr: Transform | None,
+    crs: str | None,
+    ascii: bool,
+) -> int:
+    """Write a survey cloud: LAS/LAZ with its times and scans, survey PLY, or PCD."""
+    cloud = read_survey(path)
+    if tr is not None:
+        cloud = SurveyCloud(tr.apply(cloud.xyz), cloud.intensity, cloud.time, cloud.scan)
+    if f in ("las", "laz"):
+        write_survey_las(out, cloud, crs)
+    elif f == "ply" and not ascii:
+        write_survey(out, cloud)
+    elif f == "ply":
+        write_ply(out, cloud.xyz, cloud.intensity, ascii=True)
+    else:
+        write_pcd(out, cloud.xyz, cloud.intensity)
+    return len(cloud)
+
+
+def _as_survey(pts: np.ndarray, inten: np.ndarray | None) -> SurveyCloud:
+    """A plain cloud as a survey cloud without times (0) or scans (0), for a CRS'd LAS."""
+    n = len(pts)
+    i = np.zeros(n, np.float32) if inten is None else inten
+    return SurveyCloud(pts, i, np.zeros(n), np.zeros(n, np.int64))
 
 
 def _default_res(source: str | os.PathLike[str]) -> float | None:

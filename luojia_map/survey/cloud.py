@@ -19,7 +19,6 @@ from typing import BinaryIO
 import numpy as np
 
 from luojia_map.errors import InputError
-from luojia_map.export.clouds import FLOAT32_LIMIT
 
 SURVEY_FILE = "survey.ply"
 
@@ -45,6 +44,8 @@ class SurveyCloud:
 
 def offset_for(low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """The header's offset for a cloud spanning [low, high]: 0 near the origin."""
+    from luojia_map.export.clouds import FLOAT32_LIMIT  # export imports this module
+
     if max(np.abs(low).max(), np.abs(high).max()) < FLOAT32_LIMIT:
         return np.zeros(3)
     return np.floor(low)

@@ -1,8 +1,8 @@
 """Every parameter of ``luojia map``, with defaults for the Livox MID-360 and its built-in IMU.
 
 The tree is ``MapConfig`` → sections (``preprocess``, ``imu``, ``estimator``, ``map``,
-``lidar_only``, ``occupancy``, ``survey``, ``output``). A TOML file may set any subset (a key it lacks,
-one added since it was written too, takes the default); ``to_toml()`` writes the full,
+``lidar_only``, ``occupancy``, ``survey``, ``output``). A TOML file may set any subset (a
+key it lacks, one added since it was written too, takes the default); ``to_toml()`` writes the full,
 effective configuration so a run can be repeated exactly. Defaults start from FAST-LIO2's
 ``mid360`` config (Xu et al., T-RO 2022) and were then tuned for accuracy on indoor MID-360
 flights (0.2-0.3 m voxels instead of 0.5 m, see each field's comment).

@@ -19,7 +19,6 @@ import numpy as np
 
 from luojia_map.errors import InputError
 from luojia_map.export.clouds import write_las, write_pcd, write_ply
-from luojia_map.export.survey_las import parse_crs, write_survey_las
 from luojia_map.export.slices import (
     SliceImage,
     draw_slice,
@@ -28,6 +27,7 @@ from luojia_map.export.slices import (
     write_pgm_yaml,
     write_slice_png,
 )
+from luojia_map.export.survey_las import parse_crs, write_survey_las
 from luojia_map.export.transform import Transform, fit_control_points, load_transform
 from luojia_map.grid.dense import OCCUPIED, UNKNOWN, DenseGrid
 from luojia_map.grid.load import (

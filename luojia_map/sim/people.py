@@ -114,9 +114,7 @@ def people_for(scene: str, count: int, seed: int) -> People | None:
         return None
     walks = WALKS.get(scene, ())
     if count > len(walks):
-        raise InputError(
-            f"scene {scene!r} has walks for {len(walks)} people, {count} asked for"
-        )
+        raise InputError(f"scene {scene!r} has walks for {len(walks)} people, {count} asked for")
     xyz, yaw = start_pose(scene)
     c, s = np.cos(yaw), np.sin(yaw)
     Rz0T = np.array([[c, s], [-s, c]])

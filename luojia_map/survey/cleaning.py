@@ -33,6 +33,7 @@ class CleaningReport:
     map: MapCleaning
     occupancy: MapCleaning | None  # None: no grid
     grid_rebuilt: bool  # the grid was cast again from the store at the final poses
+    survey_points: int  # points in survey.ply (voxel means, or every kept point)
     store_points: int  # points the store held (every deskewed scan)
     store_mb: float  # its size on disk
     final_pass_s: float  # wall time of the final pass (grid rebuild included)

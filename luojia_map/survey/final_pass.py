@@ -15,8 +15,9 @@ configuration, and reads the store scan by scan:
    return no other scan confirms); with ``survey.smooth`` each mean is moved onto the plane
    of its flat neighbourhood (range noise averaged across voxels: a voxel's faces cut the
    2 cm noise into slabs, so a lone mean sits off the surface; the compiled rule is the one
-   of the test oracle ``tests/reference/surface.py``). With ``survey.voxel = 0`` every point is kept: a second
-   read of the store writes the points whose ``survey.confirm_voxel`` passed the test;
+   of the test oracle ``tests/reference/surface.py``). With ``survey.voxel = 0`` every
+   point is kept: a second read of the store writes the points whose
+   ``survey.confirm_voxel`` passed the test;
 4. **map.ply**: the survey voxels merged per ``map.voxel`` (the mean of the same points);
 5. **the grid cleaned**: an occupied cell holding no survey point is cleared, to free where
    rays saw through it (a walker's trail), else to unknown (a stray return in unseen space).
@@ -25,6 +26,7 @@ configuration, and reads the store scan by scan:
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +38,7 @@ from luojia_map.grid.occupancy import KEY_OFFSET, CellFlags, OccupancyGrid, pack
 from luojia_map.native import grid_core
 from luojia_map.survey.cleaning import CleaningReport, MapCleaning
 from luojia_map.survey.cloud import SurveyCloud, SurveyWriter, offset_for, write_survey
-from luojia_map.survey.store import ScanStore
+from luojia_map.survey.store import ScanStore, StoredScan
 
 
 @dataclass(frozen=True)
@@ -98,11 +100,12 @@ def final_pass(
     flat = sv.flatness if sv.smooth and sv.voxel > 0 else 0.0
     xyz, inten, t, scan, count, _ = voxels.voxels(sv.min_scans, flat)
     if sv.voxel > 0:
-        cloud: SurveyCloud | None = SurveyCloud(xyz, inten, t, scan.astype(np.int64))
+        whole = SurveyCloud(xyz, inten, t, scan.astype(np.int64))
+        cloud: SurveyCloud | None = whole
         map_pts, map_int = merge_voxels(xyz, inten, count, config.map.voxel)
         if survey_path is not None:
-            write_survey(survey_path, cloud)
-        kept = len(xyz)
+            write_survey(survey_path, whole)
+        kept = int(count.sum())
     else:
         if survey_path is None:
             raise ValueError("survey.voxel = 0 streams every point: give a survey_path")
@@ -132,6 +135,7 @@ def final_pass(
         ),
         occupancy=occupancy,
         grid_rebuilt=rebuilt,
+        survey_points=len(xyz) if sv.voxel > 0 else kept,
         store_points=points_in,
         store_mb=store.disk_bytes / 1e6,
         final_pass_s=time.perf_counter() - t0,
@@ -184,7 +188,9 @@ def clean_grid(
     occupied = keys[lo >= 0]
     if survey_xyz is None:
         survey_xyz = _kept_points(store, poses, config, dynamic)
-    supported = np.unique(pack_keys(grid.keys_of(survey_xyz))) if len(survey_xyz) else []
+    supported: np.ndarray = (
+        np.unique(pack_keys(grid.keys_of(survey_xyz))) if len(survey_xyz) else np.zeros(0, np.int64)
+    )
     lost = occupied[~np.isin(pack_keys(occupied), supported)]
     centres = (lost - KEY_OFFSET + 0.5) * grid.resolution
     seen = dynamic.at(centres) if dynamic is not None else np.zeros(len(lost), bool)
@@ -321,3 +327,23 @@ def _rules(config: MapConfig) -> dict[str, Any]:
         "void_margin_cells": oc.void_margin,
         "void_fraction": oc.void_fraction,
     }
+
+
+#: point_labels' reasons.
+KEPT, NOISE, DYNAMIC = 0, 1, 2
+
+
+def point_labels(
+    store: ScanStore, config: MapConfig, grid: OccupancyGrid, final_poses: Poses | None = None
+) -> Iterator[tuple[StoredScan, np.ndarray, np.ndarray]]:
+    """Each stored scan with its world points and what the final pass does with each one
+    (KEPT, NOISE or DYNAMIC), for checking the cleaning against ground truth."""
+    poses = Poses(*store.odometry_poses()) if final_poses is None else final_poses
+    sv = config.survey
+    dynamic = grid.dynamic_cells(sv.min_void, sv.void_ratio, sv.surface_guard)
+    voxels, _, _ = _accumulate(store, poses, config, dynamic)
+    for s in store.scans():
+        world = s.world(poses.R[s.index], poses.p[s.index])
+        labels = np.where(voxels.scans_at(world) >= sv.min_scans, KEPT, NOISE)
+        labels[_dynamic_mask(world, dynamic)] = DYNAMIC
+        yield s, world, labels

@@ -1,4 +1,4 @@
-"""numpy reference of the survey smoothing (the compiled ``VoxelCloud.voxels(min_scans, flatness)``).
+"""numpy reference of the survey smoothing (compiled: ``VoxelCloud.voxels(min_scans, flatness)``).
 
 A voxel's mean does not average range noise away along the surface normal: the voxel's
 faces cut the noise (2 cm on a MID-360) into slabs, and a voxel beside the surface holds
@@ -16,9 +16,7 @@ import numpy as np
 _SHIFTS = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)])
 
 
-def onto_surface(
-    xyz: np.ndarray, count: np.ndarray, voxel: float, flatness: float
-) -> np.ndarray:
+def onto_surface(xyz: np.ndarray, count: np.ndarray, voxel: float, flatness: float) -> np.ndarray:
     """The voxel means ``xyz`` (with their point counts) projected onto the plane fitted to
     their 3×3×3 voxel neighbourhood where it is flat."""
     n = len(xyz)

@@ -60,9 +60,7 @@ class PeopleRates:
     static_points_kept: float
 
 
-def people_rates(
-    sim: Any, world: np.ndarray, times: np.ndarray, kept: np.ndarray
-) -> PeopleRates:
+def people_rates(sim: Any, world: np.ndarray, times: np.ndarray, kept: np.ndarray) -> PeopleRates:
     """ERASOR's PR / RR of per-point keep labels, on 0.2 m voxels of the raw returns."""
     tau = times - sim.epoch
     person = sim.people.distance(world, tau) < 0.08

@@ -291,7 +291,11 @@ def run_odometry(
         init=InitReport(imu_units=source.imu_units, result=odo.init),
         timings_ms=stage_timings(STAGES, log.per_scan_ms),
         degeneracy=DegeneracyReport.summarise(
-            log.eigs, cfg.estimator.degenerate_eig, odo.diagnostics.degenerate_axis
+            log.eigs,
+            cfg.estimator.degenerate_eig,
+            odo.diagnostics.degenerate_axis,
+            odo.finish_stretches(),
+            odo.stretches.carried_scans,
         ),
         lidar_only=odo.lidar_only,
         kernels="compiled",  # the only kernels there are (luojia_map.native)
@@ -611,8 +615,12 @@ def _write_outputs(
     if cfg.output.overview:
         from luojia_map.figures import write_overview
 
+        stamps = res.trajectory.stamps
+        carried = np.zeros(len(stamps), bool)
+        for st in report.odometry.degeneracy.stretches:
+            carried |= (stamps >= st.t_start) & (stamps <= st.t_end)
         writers["overview.png"] = lambda p: write_overview(
-            p, res.map_points, res.trajectory.positions, grid=grid
+            p, res.map_points, res.trajectory.positions, grid=grid, carried=carried
         )
     writers["report.json"] = lambda p: write_json_atomic(p, report.to_dict())
     scans = res.scans

@@ -20,7 +20,7 @@ _KERNELS = {
         "accumulate", "custom_points", "deskew", "fit_planes", "propagate", "select_points",
         "voxel_centroids", "VoxelIndex",
     ),
-    "luojia_map._grid_core": ("apply_scan", "cast_points"),
+    "luojia_map._grid_core": ("apply_scan", "cast_points", "store_records", "VoxelCloud"),
 }  # fmt: skip
 
 

@@ -376,11 +376,12 @@ def run_mapping(
                     keep_partial_on_interrupt=True,
                 )
             finally:
-                if background is not None:
-                    # A few queued scans still land. The reading is over (finished, or
-                    # stopped by a first Ctrl-C), so a press now is dropped, as while saving.
-                    with signals_deferred(redeliver=False):
-                        background.close()
+                # A few queued scans still land. The reading is over (finished, or
+                # stopped by a first Ctrl-C), so a press now is dropped, as while saving.
+                with signals_deferred(redeliver=False):
+                    for worker in (background, store):
+                        if worker is not None:
+                            worker.close()
             info = InputReport(
                 path=str(Path(input_path)),
                 container=getattr(rec, "container", None),
@@ -416,14 +417,22 @@ def run_mapping(
 
 
 class _StoreFeed:
-    """``on_scan`` of run_odometry: each deskewed scan into the scan store."""
+    """``on_scan`` of run_odometry: each deskewed scan into the scan store and the live
+    survey voxels (:class:`~luojia_map.survey.feed.SurveyFeed`), on a worker thread of its
+    own: the store's writes and the voxel sums overlap the estimator, and its thread never
+    waits on the GIL for them. :meth:`close` waits for the queued scans."""
 
-    def __init__(self, store: Any) -> None:
-        self.store = store
+    def __init__(self, feed: Any, depth: int) -> None:
+        self.feed = feed
+        self.store = feed.store
+        self._worker = BackgroundWorker(feed.add, depth, "survey")
 
     def add(self, r: ScanResult) -> None:
         if r.point_times is not None:
-            self.store.append(r.stamp, r.R, r.p, r.points_world, r.point_times, r.intensity)
+            self._worker.put(r.stamp, r.R, r.p, r.points_world, r.point_times, r.intensity)
+
+    def close(self) -> None:
+        self._worker.close()
 
 
 @contextlib.contextmanager
@@ -433,10 +442,15 @@ def _survey_store(od: OutputDir, cfg: MapConfig) -> Iterator[_StoreFeed | None]:
     if not cfg.survey.enabled:
         yield None
         return
-    from luojia_map.survey import ScanStore
+    from luojia_map.survey import ScanStore, SurveyFeed
 
     with ScanStore(od.path / ".scan-store.tmp") as store:
-        yield _StoreFeed(store)
+        feed = _StoreFeed(SurveyFeed(store, cfg), cfg.occupancy.queue_depth)
+        try:
+            yield feed
+        finally:
+            with signals_deferred(redeliver=False):
+                feed.close()
 
 
 def _without_tagged_noise(rec: Any, cfg: MapConfig) -> Any:
@@ -474,6 +488,7 @@ def _survey_pass(
             final_poses=final_poses,
             survey_path=staged,
             tagged_points=getattr(source, "dropped", 0),
+            live=feed.feed.voxels,
         )
     except KeyboardInterrupt:
         staged.unlink(missing_ok=True)
@@ -508,26 +523,26 @@ def _exploration(
     return figures
 
 
-class BackgroundBuilder:
-    """Feeds a grid builder from a worker thread, so ray casting overlaps the estimator.
+class BackgroundWorker:
+    """Runs ``job(*args)`` for each :meth:`put` in order on a worker thread, so the work
+    overlaps the estimator.
 
-    The compiled ray caster releases the GIL (numpy does inside its array loops), so on two
-    cores the occupancy update of scan k runs while scan k+1 is registered. A bounded queue
-    keeps at most ``depth`` scans waiting (``occupancy.queue_depth``: memory stays flat); an
-    error in the worker is raised again at :meth:`close`. ``waited_s`` is the time the
-    estimator's thread spent blocked on the grid (a full queue, the final drain): what the grid
-    added to the run.
+    Compiled kernels release the GIL (numpy does inside its array loops), so on two cores
+    the job for scan k runs while scan k+1 is registered. A bounded queue keeps at most
+    ``depth`` scans waiting (memory stays flat); an error in the worker is raised again at
+    :meth:`close`. ``waited_s`` is the time the estimator's thread spent blocked on the
+    worker (a full queue, the final drain): what the job added to the run.
     """
 
-    def __init__(self, builder: GridBuilder, depth: int) -> None:
+    def __init__(self, job: Callable[..., None], depth: int, name: str) -> None:
         import queue
         import threading
 
-        self.builder = builder
-        self._queue: queue.Queue[tuple[np.ndarray, np.ndarray] | None] = queue.Queue(maxsize=depth)
+        self._job = job
+        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=depth)
         self._error: BaseException | None = None
         self.waited_s = 0.0
-        self._thread = threading.Thread(target=self._work, name="occupancy", daemon=True)
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
         self._thread.start()
 
     def _work(self) -> None:
@@ -537,30 +552,45 @@ class BackgroundBuilder:
                 return
             if self._error is None:
                 try:
-                    self.builder.insert_scan(*item)
+                    self._job(*item)
                 except BaseException as exc:  # kept for close(): a thread cannot raise
                     self._error = exc
 
-    def insert_scan(self, origin_world: np.ndarray, points_world: np.ndarray) -> None:
+    def put(self, *args: Any) -> None:
         if self._error is not None:
             raise self._error
         t = time.perf_counter()
         # A Ctrl-C raised inside Queue.put (waiting on a full queue) can leave the queue's
         # condition without the worker's wakeup, and close() then waits forever: the signal
-        # is held until the put is done, then raised (at most one scan's grid time later).
+        # is held until the put is done, then raised (at most one scan's job time later).
         with signals_deferred():
-            self._queue.put((origin_world, points_world))
+            self._queue.put(args)
         self.waited_s += time.perf_counter() - t
 
     def close(self) -> None:
-        """Wait for the queued scans; re-raise the worker's error, if any."""
+        """Wait for the queued scans; re-raise the worker's error, if any (once: a second
+        close does nothing)."""
         if self._thread.is_alive():
             t = time.perf_counter()
             self._queue.put(None)
             self._thread.join()
             self.waited_s += time.perf_counter() - t
-        if self._error is not None:
-            raise self._error
+        error, self._error = self._error, None
+        if error is not None:
+            raise error
+
+
+class BackgroundBuilder(BackgroundWorker):
+    """Feeds a grid builder from a worker thread (:class:`BackgroundWorker`), so ray casting
+    overlaps the estimator; ``waited_s`` is what the grid added to the run
+    (``occupancy.queue_depth`` scans may wait)."""
+
+    def __init__(self, builder: GridBuilder, depth: int) -> None:
+        self.builder = builder
+        super().__init__(builder.insert_scan, depth, "occupancy")
+
+    def insert_scan(self, origin_world: np.ndarray, points_world: np.ndarray) -> None:
+        self.put(origin_world, points_world)
 
 
 def _occupancy_builder(cfg: MapConfig) -> Any:

@@ -215,6 +215,37 @@ def test_las_export_carries_gps_time_scans_and_the_crs(stray_lab: Path, tmp_path
             export_map(tmp_path / "out", out, **bad)  # type: ignore[arg-type]
 
 
+def test_live_voxels_give_the_cloud_a_second_read_of_the_store_gives(tmp_path: Path) -> None:
+    """The voxels summed while mapping, less the dynamic ones, are the store's at the same
+    poses: survey.ply and the map need no second read of the flight."""
+    from luojia_map.grid.exploration import get_occupancy_builder
+    from luojia_map.pipeline import MessageStream, run_odometry
+    from luojia_map.sim import SimOptions, simulate
+    from luojia_map.survey import SurveyFeed, final_pass
+
+    sim = simulate("lab", "gentle", 6.0, 0, options=SimOptions(people=2, stray_rate=0.001))
+    cfg = MapConfig()
+    grid = get_occupancy_builder(cfg.occupancy).grid
+    with ScanStore(tmp_path / "store") as store:
+        feed = SurveyFeed(store, cfg)
+
+        def keep(r: Any) -> None:
+            feed.add(r.stamp, r.R, r.p, r.points_world, r.point_times, r.intensity)
+            grid.insert_scan(r.origin, r.points_world)
+
+        run_odometry(MessageStream.of(sim.messages(), sim.num_scans), cfg, on_scan=keep)
+        read = final_pass(store, cfg, grid=grid)
+        live = final_pass(store, cfg, grid=grid, live=feed.voxels)
+    assert read.cloud is not None and live.cloud is not None
+    assert read.report.survey.dynamic > 1000  # the walkers were there to be left out
+    assert len(live.cloud) == len(read.cloud) > 10000
+    assert np.abs(live.cloud.xyz - read.cloud.xyz).max() < 1e-9
+    assert np.array_equal(live.cloud.time, read.cloud.time)
+    assert np.array_equal(live.cloud.scan, read.cloud.scan)
+    assert live.report.survey == read.report.survey and live.report.map == read.report.map
+    assert np.array_equal(live.map_points, read.map_points)
+
+
 def test_moved_final_poses_rebuild_the_grid(stray_lab: Path, tmp_path: Path) -> None:
     from luojia_map.grid.exploration import get_occupancy_builder
     from luojia_map.io import open_recording

@@ -48,6 +48,16 @@ public:
 
     size_t size() const { return size_; }
 
+    // Ask for `key`'s first slot to be brought into cache (a hint: a look-up some steps
+    // ahead of a loop over scattered keys then finds it there).
+    void prefetch(int64_t key) const {
+#if defined(__GNUC__)
+        __builtin_prefetch(&slots_[slot_of(key)]);
+#else
+        (void)key;
+#endif
+    }
+
     // Empty, with room for `expected` keys before the first growth.
     void clear(size_t expected = 0) {
         size_t cap = 16;

@@ -17,6 +17,7 @@
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
 
 #include <algorithm>
 #include <cmath>
@@ -24,6 +25,7 @@
 #include <cstdlib>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -815,6 +817,7 @@ struct VoxelSums {
     double si;          // sum of intensity
     double t_first;
     int32_t scan_first, last_scan, count, scans;
+    int32_t excluded;  // set by exclude(): a dynamic voxel, in no output and no neighbourhood
 };
 
 class VoxelCloud {
@@ -824,39 +827,94 @@ public:
     }
 
     // Points (N, 3) with intensity and time; rows where `skip` is nonzero are left out.
-    void add(const carray<double>& pts, const carray<float>& inten, const carray<double>& times,
-             int64_t scan, const carray<uint8_t>& skip) {
+    // float32 points (the estimator's world points, as they come during mapping) or float64.
+    void add(const py::array& pts, const carray<float>& inten, const carray<double>& times,
+             int64_t scan, const std::optional<carray<uint8_t>>& skip) {
+        if (py::isinstance<py::array_t<float>>(pts))
+            add_rows(py::array_t<float, py::array::c_style | py::array::forcecast>(pts), inten,
+                     times, scan, skip);
+        else
+            add_rows(carray<double>(pts), inten, times, scan, skip);
+    }
+
+    // The centre of every voxel, in the order they were first hit (for the grid's flags).
+    py::array_t<double> centres() const {
+        py::array_t<double> out({static_cast<py::ssize_t>(sums_.size()), py::ssize_t(3)});
+        double* o = out.mutable_data();
+        for (size_t i = 0; i < 3 * sums_.size(); ++i) o[i] = corners_[i] + 0.5 * voxel_;
+        return out;
+    }
+
+    // Leave out the voxels whose `mask` (one per voxel, centres() order) is nonzero: in no
+    // output, no count and no smoothing neighbourhood. Returns the points they held.
+    int64_t exclude(const carray<uint8_t>& mask) {
+        if (static_cast<size_t>(mask.size()) != sums_.size())
+            throw std::invalid_argument("VoxelCloud.exclude: one flag per voxel");
+        const uint8_t* m = mask.data();
+        int64_t n = 0;
+        for (size_t i = 0; i < sums_.size(); ++i)
+            if (m[i] && !sums_[i].excluded) sums_[i].excluded = 1, n += sums_[i].count;
+        return n;
+    }
+
+private:
+    template <class T>
+    void add_rows(const py::array_t<T, py::array::c_style | py::array::forcecast>& pts,
+                  const carray<float>& inten, const carray<double>& times, int64_t scan,
+                  const std::optional<carray<uint8_t>>& skip) {
         const int64_t n = pts.ndim() == 2 ? pts.shape(0) : -1;
         if (pts.ndim() != 2 || pts.shape(1) != 3 || inten.size() != n || times.size() != n ||
-            skip.size() != n)
+            (skip && skip->size() != n))
             throw std::invalid_argument("VoxelCloud.add: fields of different lengths");
         if (scan < 0 || scan > std::numeric_limits<int32_t>::max())
             throw std::invalid_argument("VoxelCloud.add: scan index out of range");
-        const double* p = pts.data();
+        const T* p = pts.data();
         const float* it = inten.data();
         const double* t = times.data();
-        const uint8_t* sk = skip.data();
+        const uint8_t* sk = skip ? skip->data() : nullptr;
         bool in_range = true;
         {
             py::gil_scoped_release release;
             const int32_t s = static_cast<int32_t>(scan);
+            // The voxel keys first, then the sums with the hash slots prefetched kAhead points
+            // ahead (and the sums of voxels already there half as far): the table outgrows the
+            // caches on a large site, and a return's look-up is otherwise a miss or two.
+            std::vector<int64_t> keys(static_cast<size_t>(n), kNoVoxel);
+            std::vector<double> offs(3 * static_cast<size_t>(n));
             for (int64_t i = 0; i < n; ++i) {
-                if (sk[i]) continue;
+                if (sk && sk[i]) continue;
                 int64_t k[3];
-                double off[3];
-                if (!cell_of(p + 3 * i, k, off)) {
+                const double q[3] = {double(p[3 * i]), double(p[3 * i + 1]), double(p[3 * i + 2])};
+                if (cell_of(q, k, &offs[3 * i]))
+                    keys[i] = pack_voxel(k);
+                else
                     in_range = false;
-                    continue;
+            }
+            constexpr int64_t kAhead = 16;
+            int64_t last_key = kNoVoxel;
+            int32_t last_idx = -1;
+            for (int64_t i = 0; i < n; ++i) {
+                if (i + kAhead < n && keys[i + kAhead] != kNoVoxel)
+                    index_.prefetch(keys[i + kAhead]);
+                if (i + kAhead / 2 < n && keys[i + kAhead / 2] != kNoVoxel) {
+                    const int32_t* ahead = index_.find(keys[i + kAhead / 2]);
+                    if (ahead) prefetch_sums(*ahead);
                 }
-                bool inserted;
-                int32_t& idx = index_.find_or_insert(pack_voxel(k), -1, inserted);
-                if (inserted) {
-                    idx = static_cast<int32_t>(sums_.size());
-                    sums_.push_back({0, 0, 0, 0, t[i], s, -1, 0, 0});
-                    for (int a = 0; a < 3; ++a)
-                        corners_.push_back(static_cast<double>(k[a]) * voxel_);
+                const int64_t key = keys[i];
+                if (key == kNoVoxel) continue;
+                if (key != last_key) {  // consecutive returns of a sweep often share a voxel
+                    bool inserted;
+                    int32_t& idx = index_.find_or_insert(key, -1, inserted);
+                    if (inserted) {
+                        idx = static_cast<int32_t>(sums_.size());
+                        sums_.push_back({0, 0, 0, 0, t[i], s, -1, 0, 0, 0});
+                        for (int a = 0; a < 3; ++a)
+                            corners_.push_back(static_cast<double>(unpack_axis(key, a)) * voxel_);
+                    }
+                    last_key = key, last_idx = idx;
                 }
-                VoxelSums& v = sums_[static_cast<size_t>(idx)];
+                const double* off = &offs[3 * i];
+                VoxelSums& v = sums_[static_cast<size_t>(last_idx)];
                 v.sx += off[0], v.sy += off[1], v.sz += off[2], v.si += it[i];
                 if (t[i] < v.t_first) v.t_first = t[i], v.scan_first = s;
                 v.count += 1;
@@ -866,7 +924,8 @@ public:
         if (!in_range) throw std::invalid_argument("a point lies beyond the survey voxels' range");
     }
 
-    // How many scans hit the voxel of each point (0: none).
+public:
+    // How many scans hit the voxel of each point (0: none, or a left-out voxel).
     py::array_t<int32_t> scans_at(const carray<double>& pts) const {
         if (pts.ndim() != 2 || pts.shape(1) != 3) throw std::invalid_argument("points: (N, 3)");
         const int64_t n = pts.shape(0);
@@ -877,7 +936,8 @@ public:
             int64_t k[3];
             double off[3];
             const int32_t* idx = cell_of(p + 3 * i, k, off) ? index_.find(pack_voxel(k)) : nullptr;
-            o[i] = idx ? sums_[static_cast<size_t>(*idx)].scans : 0;
+            const VoxelSums* v = idx ? &sums_[static_cast<size_t>(*idx)] : nullptr;
+            o[i] = v && !v->excluded ? v->scans : 0;
         }
         return out;
     }
@@ -886,7 +946,7 @@ public:
     // every voxel hit by at least `min_scans` scans, in the order the voxels were first hit.
     py::tuple voxels(int64_t min_scans, double flatness) const {
         size_t k = 0;
-        for (const VoxelSums& v : sums_) k += v.scans >= min_scans;
+        for (const VoxelSums& v : sums_) k += kept(v, min_scans);
         const auto K = static_cast<py::ssize_t>(k);
         py::array_t<double> xyz({K, py::ssize_t(3)}), time(K);
         py::array_t<float> inten(K);
@@ -895,13 +955,17 @@ public:
         double* T = time.mutable_data();
         float* I = inten.mutable_data();
         int32_t *S = scan.mutable_data(), *C = count.mutable_data(), *N = scans.mutable_data();
+        const std::vector<double> smooth =
+            flatness > 0 ? onto_planes(min_scans, flatness) : std::vector<double>();
         size_t j = 0;
         for (size_t i = 0; i < sums_.size(); ++i) {
             const VoxelSums& v = sums_[i];
-            if (v.scans < min_scans) continue;
+            if (!kept(v, min_scans)) continue;
             const double c = v.count;
-            mean(i, X + 3 * j);
-            if (flatness > 0) onto_plane(i, min_scans, flatness, X + 3 * j);
+            if (flatness > 0)
+                std::copy(&smooth[3 * i], &smooth[3 * i] + 3, X + 3 * j);
+            else
+                mean(i, X + 3 * j);
             I[j] = static_cast<float>(v.si / c);
             T[j] = v.t_first;
             S[j] = v.scan_first, C[j] = v.count, N[j] = v.scans;
@@ -913,7 +977,7 @@ public:
     // Points in voxels hit by fewer than `min_scans` scans (what the noise test removes).
     int64_t points_below(int64_t min_scans) const {
         int64_t n = 0;
-        for (const VoxelSums& v : sums_) n += v.scans < min_scans ? v.count : 0;
+        for (const VoxelSums& v : sums_) n += !v.excluded && v.scans < min_scans ? v.count : 0;
         return n;
     }
 
@@ -927,6 +991,10 @@ public:
     }
 
 private:
+    static bool kept(const VoxelSums& v, int64_t min_scans) {
+        return !v.excluded && v.scans >= min_scans;
+    }
+
     void mean(size_t i, double out[3]) const {
         const VoxelSums& v = sums_[i];
         out[0] = corners_[3 * i] + v.sx / v.count;
@@ -934,37 +1002,77 @@ private:
         out[2] = corners_[3 * i + 2] + v.sz / v.count;
     }
 
-    // survey/surface.py's rule: the mean moved onto the plane of the count-weighted means of
-    // its 3×3×3 confirmed voxels, when their smallest scatter eigenvalue is under `flatness`
-    // times the middle one.
-    void onto_plane(size_t i, int64_t min_scans, double flatness, double x[3]) const {
-        int64_t k[3];
-        for (int a = 0; a < 3; ++a) k[a] = std::llround(corners_[3 * i + a] * inv_);
-        double w = 0, s1[3] = {0, 0, 0}, s2[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
-        for (int dx = -1; dx <= 1; ++dx)
-            for (int dy = -1; dy <= 1; ++dy)
-                for (int dz = -1; dz <= 1; ++dz) {
-                    const int64_t q[3] = {k[0] + dx, k[1] + dy, k[2] + dz};
-                    const int32_t* idx = index_.find(pack_voxel(q));
-                    if (!idx || sums_[static_cast<size_t>(*idx)].scans < min_scans) continue;
-                    double m[3];
-                    mean(static_cast<size_t>(*idx), m);
-                    const double c = sums_[static_cast<size_t>(*idx)].count;
-                    w += c;
+    // survey/surface.py's rule: each kept mean moved onto the plane of the count-weighted
+    // means of its 3×3×3 kept voxels, when their smallest scatter eigenvalue is under
+    // `flatness` times the middle one; one position per voxel (index order; others unset).
+    // The kept voxels are swept in key order (x, y, z with z lowest), so the voxels of one
+    // (x+dx, y+dy) column next to a voxel are consecutive and each of the 9 columns is a
+    // cursor that only moves forward: sequential reads instead of 27 scattered look-ups.
+    std::vector<double> onto_planes(int64_t min_scans, double flatness) const {
+        std::vector<std::pair<int64_t, int32_t>> order;
+        order.reserve(sums_.size());
+        for (size_t i = 0; i < sums_.size(); ++i)
+            if (kept(sums_[i], min_scans)) order.push_back({key_at(i), static_cast<int32_t>(i)});
+        std::sort(order.begin(), order.end());
+        const size_t K = order.size();
+        std::vector<double> m(3 * K), w(K);
+        for (size_t q = 0; q < K; ++q) {
+            mean(static_cast<size_t>(order[q].second), &m[3 * q]);
+            w[q] = sums_[static_cast<size_t>(order[q].second)].count;
+        }
+        std::vector<double> out(3 * sums_.size(), 0.0);
+        size_t cursor[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+        for (size_t q = 0; q < K; ++q) {
+            double sw = 0, s1[3] = {0, 0, 0}, s2[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
+            for (int col = 0; col < 9; ++col) {
+                const int64_t dx = col / 3 - 1, dy = col % 3 - 1;
+                const int64_t lo = order[q].first + dx * (int64_t(1) << (2 * kVoxelBits)) +
+                                   dy * (int64_t(1) << kVoxelBits) - 1;
+                size_t& c = cursor[col];
+                while (c < K && order[c].first < lo) ++c;
+                for (size_t r = c; r < K && order[r].first <= lo + 2; ++r) {
+                    const double* x = &m[3 * r];
+                    sw += w[r];
                     for (int a = 0; a < 3; ++a) {
-                        s1[a] += c * m[a];
-                        for (int b = 0; b < 3; ++b) s2[a][b] += c * m[a] * m[b];
+                        s1[a] += w[r] * x[a];
+                        for (int b = 0; b < 3; ++b) s2[a][b] += w[r] * x[a] * x[b];
                     }
                 }
-        if (w <= 0) return;
-        double cen[3], cov[3][3], lam[3], n[3];
-        for (int a = 0; a < 3; ++a) cen[a] = s1[a] / w;
-        for (int a = 0; a < 3; ++a)
-            for (int b = 0; b < 3; ++b) cov[a][b] = s2[a][b] / w - cen[a] * cen[b];
-        smallest_eigen(cov, lam, n);
-        if (!(lam[0] < flatness * lam[1])) return;
-        const double off = (x[0] - cen[0]) * n[0] + (x[1] - cen[1]) * n[1] + (x[2] - cen[2]) * n[2];
-        for (int a = 0; a < 3; ++a) x[a] -= off * n[a];
+            }
+            double* x = &out[3 * static_cast<size_t>(order[q].second)];
+            std::copy(&m[3 * q], &m[3 * q] + 3, x);
+            double cen[3], cov[3][3], lam[3], n[3];
+            for (int a = 0; a < 3; ++a) cen[a] = s1[a] / sw;
+            for (int a = 0; a < 3; ++a)
+                for (int b = 0; b < 3; ++b) cov[a][b] = s2[a][b] / sw - cen[a] * cen[b];
+            smallest_eigen(cov, lam, n);
+            if (!(lam[0] < flatness * lam[1])) continue;
+            const double off =
+                (x[0] - cen[0]) * n[0] + (x[1] - cen[1]) * n[1] + (x[2] - cen[2]) * n[2];
+            for (int a = 0; a < 3; ++a) x[a] -= off * n[a];
+        }
+        return out;
+    }
+
+    int64_t key_at(size_t i) const {
+        int64_t k[3];
+        for (int a = 0; a < 3; ++a) k[a] = std::llround(corners_[3 * i + a] * inv_);
+        return pack_voxel(k);
+    }
+
+    static constexpr int64_t kNoVoxel = std::numeric_limits<int64_t>::min();
+
+    void prefetch_sums(int32_t idx) const {
+#if defined(__GNUC__)
+        __builtin_prefetch(&sums_[static_cast<size_t>(idx)]);
+#else
+        (void)idx;
+#endif
+    }
+
+    static int64_t unpack_axis(int64_t key, int a) {
+        const int shift = (2 - a) * kVoxelBits;
+        return ((key >> shift) & ((int64_t(1) << kVoxelBits) - 1)) - kVoxelHalf;
     }
 
     static int64_t pack_voxel(const int64_t k[3]) {
@@ -988,6 +1096,39 @@ private:
     std::vector<VoxelSums> sums_;
     std::vector<double> corners_;  // each voxel's corner (kept apart: the sums stay hot)
 };
+
+// ------------------------------------------------------------------ scan store records
+// One scan's store records (survey/store.py's RECORD: x y z dt intensity, float32
+// little-endian) and its reach (the farthest point from `origin`), in one pass over the
+// points while mapping: the store costs the estimator's thread a copy, not numpy passes.
+py::tuple store_records(const py::array_t<float, py::array::c_style | py::array::forcecast>& pts,
+                        const carray<double>& times, double stamp, const carray<float>& inten,
+                        const carray<double>& origin) {
+    const int64_t n = pts.ndim() == 2 && pts.shape(1) == 3 ? pts.shape(0) : -1;
+    if (n < 0 || times.size() != n || inten.size() != n || origin.size() != 3)
+        throw std::invalid_argument("store_records: points (N, 3), N times and intensities");
+    py::array_t<float> out({static_cast<py::ssize_t>(n), py::ssize_t(5)});
+    float* o = out.mutable_data();
+    const float* p = pts.data();
+    const double* t = times.data();
+    const float* it = inten.data();
+    const double o3[3] = {origin.data()[0], origin.data()[1], origin.data()[2]};
+    double far2 = 0.0;
+    // The GIL is kept: tens of microseconds, less than handing it to the grid's thread and
+    // waiting for it back.
+    for (int64_t i = 0; i < n; ++i) {
+        double d2 = 0.0;
+        for (int a = 0; a < 3; ++a) {
+            o[5 * i + a] = p[3 * i + a];
+            const double d = double(p[3 * i + a]) - o3[a];
+            d2 += d * d;
+        }
+        o[5 * i + 3] = static_cast<float>(t[i] - stamp);
+        o[5 * i + 4] = it[i];
+        far2 = std::max(far2, d2);
+    }
+    return py::make_tuple(out, std::sqrt(far2));
+}
 
 }  // namespace
 
@@ -1028,12 +1169,18 @@ PYBIND11_MODULE(_grid_core, m) {
                            "time and scan, points and scans per voxel.")
         .def(py::init<double>(), py::arg("voxel"))
         .def("add", &VoxelCloud::add, py::arg("points"), py::arg("intensity"), py::arg("times"),
-             py::arg("scan"), py::arg("skip"))
+             py::arg("scan"), py::arg("skip") = py::none())
+        .def("centres", &VoxelCloud::centres)
+        .def("exclude", &VoxelCloud::exclude, py::arg("mask"))
         .def("scans_at", &VoxelCloud::scans_at, py::arg("points"))
         .def("voxels", &VoxelCloud::voxels, py::arg("min_scans"), py::arg("flatness") = 0.0)
         .def("points_below", &VoxelCloud::points_below, py::arg("min_scans"))
         .def_property_readonly("bytes", &VoxelCloud::bytes)
         .def("__len__", &VoxelCloud::size);
+    m.def("store_records", &store_records, py::arg("points"), py::arg("times"), py::arg("stamp"),
+          py::arg("intensity"), py::arg("origin"),
+          "(N, 5) float32 rows x y z (time - stamp) intensity of a scan, and its farthest point "
+          "from origin.");
     m.def("apply_scan", &apply_scan, py::arg("scan"), py::arg("pool"), py::arg("bkeys"),
           py::arg("bslot"), py::arg("l_miss"), py::arg("l_hit"), py::arg("l_min"), py::arg("l_max"),
           py::arg("void_pool") = py::none(), py::arg("hit_pool") = py::none(),

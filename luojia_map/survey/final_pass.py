@@ -71,16 +71,20 @@ def final_pass(
     final_poses: Poses | None = None,
     survey_path: str | Path | None = None,
     tagged_points: int = 0,
+    live: Any = None,
 ) -> SurveyResult:
     """Build the survey cloud, the cleaned map and the cleaned grid (see the module doc).
 
     ``grid`` is the grid cast during mapping at the store's odometry poses (None: no grid,
     unless ``occupancy.enabled``, when one is cast here). ``survey_path`` gets survey.ply;
-    without it the cloud is returned in memory.
+    without it the cloud is returned in memory. ``live`` is the
+    :class:`~luojia_map.survey.feed.SurveyFeed`'s voxels summed while mapping: used (and
+    its dynamic voxels left out) when the final poses are the odometry's, instead of reading
+    the store again.
     """
     t0 = time.perf_counter()
     odo = Poses(*store.odometry_poses())
-    poses = odo if final_poses is None else final_poses
+    poses = odo if final_poses is None or _same(odo, final_poses) else final_poses
     if len(poses) != len(store):
         raise ValueError(f"{len(poses)} final poses for {len(store)} stored scans")
     rebuilt = False
@@ -95,7 +99,10 @@ def final_pass(
         if grid is not None and sv.dynamic
         else None
     )
-    voxels, dyn_map, dynamic_points = _accumulate(store, poses, config, dynamic)
+    if live is not None and poses is odo and _tiles(config, grid):
+        voxels, dyn_map, dynamic_points = _without_dynamic(live, config, dynamic)
+    else:
+        voxels, dyn_map, dynamic_points = _accumulate(store, poses, config, dynamic)
     noise_points = int(voxels.points_below(sv.min_scans))
     flat = sv.flatness if sv.smooth and sv.voxel > 0 else 0.0
     xyz, inten, t, scan, count, _ = voxels.voxels(sv.min_scans, flat)
@@ -246,6 +253,34 @@ def _accumulate(
         voxels.add(world, s.intensity, s.times, s.index, skip.view(np.uint8))
     dyn = np.unique(np.concatenate(dyn_keys)) if dyn_keys else np.zeros(0, np.int64)
     return voxels, dyn, n_dynamic
+
+
+def _without_dynamic(
+    voxels: Any, config: MapConfig, dynamic: CellFlags | None
+) -> tuple[Any, np.ndarray, int]:
+    """The live survey voxels less the dynamic ones (what :func:`_accumulate` gives from the
+    store, when each survey voxel lies in one grid cell): the map voxels they fell in and how
+    many points they held."""
+    if dynamic is None:
+        return voxels, np.zeros(0, np.int64), 0
+    centres = voxels.centres()
+    mask = dynamic.at(centres)
+    n_dynamic = int(voxels.exclude(mask.view(np.uint8)))
+    return voxels, _map_keys(centres[mask], config), n_dynamic
+
+
+def _tiles(config: MapConfig, grid: OccupancyGrid | None) -> bool:
+    """Whether the survey voxels tile the grid's cells and the map's voxels (each survey voxel
+    inside one of each), so a voxel is dynamic or not as a whole."""
+    from luojia_map.survey.feed import survey_voxel
+
+    v = survey_voxel(config)
+    sizes = [config.map.voxel] + ([grid.resolution] if grid is not None else [])
+    return all(s / v >= 1 and abs(s / v - round(s / v)) < 1e-9 for s in sizes)
+
+
+def _same(a: Poses, b: Poses) -> bool:
+    return bool(np.array_equal(a.R, b.R) and np.array_equal(a.p, b.p))
 
 
 def _dynamic_mask(world: np.ndarray, dynamic: CellFlags | None) -> np.ndarray:

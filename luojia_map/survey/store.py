@@ -1,12 +1,14 @@
 """The scan store: every deskewed scan of a run, streamed to disk, read back one at a time.
 
-``luojia map`` appends each scan as the estimator finishes it: the points in the IMU body
-frame at the scan's end (float32), each point's time after that end (float32 s) and its
-intensity (float32), with the scan's index, end time and odometry pose kept in a small index.
-The final pass (:mod:`luojia_map.survey.final_pass`) reads the scans back in order and places
-them at their *final* poses, which loop closure may have changed: nothing about a scan's
-place in the world is frozen into the store. Memory stays flat (a scan is written and
-forgotten); the disk holds 20 bytes per point, 2 MB/s of MID-360 flight at the default
+``luojia map`` appends each scan as the estimator finishes it: the points in the world at the
+scan's odometry pose, float32 exactly as the estimator gives them (nothing to transform while
+mapping), each point's time after the scan's end (float32 s) and its intensity (float32),
+with the scan's index, end time and odometry pose kept in a small index. The final pass
+(:mod:`luojia_map.survey.final_pass`) reads the scans back in order and places them at their
+*final* poses, which loop closure may have changed: a scan's points are moved by its final
+pose times the inverse of its odometry pose, so nothing about its place is frozen into the
+store. Memory stays flat (a scan is written and forgotten; the index holds about 0.1 MB per
+minute); the disk holds 20 bytes per point, 2 MB/s of MID-360 flight at the default
 ``preprocess.every_nth = 2`` (about 120 MB per minute). The store lives in the output
 folder's staging area and is removed when the run ends, however it ends.
 """
@@ -20,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from luojia_map.native import grid_core
+
 #: One stored point.
 RECORD = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("dt", "<f4"), ("i", "<f4")])
 
@@ -30,13 +34,24 @@ class StoredScan:
 
     index: int  # the scan's index in the run (scans.csv row, survey.ply ``scan``)
     stamp: float  # end time (recording clock); the body frame is the IMU's at this time
-    points: np.ndarray  # (N, 3) float64, IMU body frame at ``stamp``
+    stored: np.ndarray  # (N, 3) float32, the world at the odometry pose (R_odo, p_odo)
+    R_odo: np.ndarray
+    p_odo: np.ndarray
     times: np.ndarray  # (N,) float64 absolute point times (recording clock)
     intensity: np.ndarray  # (N,) float32
 
+    @property
+    def points(self) -> np.ndarray:
+        """(N, 3) float64, the IMU body frame at ``stamp``."""
+        return (self.stored.astype(np.float64) - self.p_odo) @ self.R_odo
+
     def world(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """The points in the world at body pose (R, p)."""
-        return self.points @ np.asarray(R, float).T + np.asarray(p, float)
+        """The points in the world at body pose (R, p); at the odometry pose, the stored
+        values themselves (what the live survey voxels saw)."""
+        R, p = np.asarray(R, float), np.asarray(p, float)
+        if np.array_equal(R, self.R_odo) and np.array_equal(p, self.p_odo):
+            return self.stored.astype(np.float64)
+        return self.points @ R.T + p
 
 
 class ScanStore:
@@ -66,19 +81,14 @@ class ScanStore:
         intensity: np.ndarray,
     ) -> None:
         """Store one scan given in the world at its odometry pose (R, p) at ``stamp``."""
-        R = np.asarray(R, float)
         p = np.asarray(p, float)
-        body = (np.asarray(points_world, float).reshape(-1, 3) - p) @ R
-        rec = np.empty(len(body), RECORD)
-        rec["x"], rec["y"], rec["z"] = body[:, 0], body[:, 1], body[:, 2]
-        rec["dt"] = np.asarray(times, float) - stamp
-        rec["i"] = intensity
-        self._file.write(rec.tobytes())
+        rec, reach = grid_core.store_records(points_world, times, stamp, intensity, p)
+        self._file.write(memoryview(rec))
         self._stamps.append(float(stamp))
-        self._R.append(R.copy())
+        self._R.append(np.array(R, float))
         self._p.append(p.copy())
-        self._counts.append(len(body))
-        self._reach.append(float(np.sqrt((body**2).sum(axis=1).max())) if len(body) else 0.0)
+        self._counts.append(len(rec))
+        self._reach.append(reach)
 
     @property
     def stamps(self) -> np.ndarray:
@@ -112,8 +122,9 @@ class ScanStore:
                 rec = np.fromfile(fh, RECORD, count=n)
                 offset += n * RECORD.itemsize
                 stamp = self._stamps[k]
-                pts = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float64)
-                yield StoredScan(k, stamp, pts, stamp + rec["dt"].astype(np.float64), rec["i"])
+                xyz = np.stack([rec["x"], rec["y"], rec["z"]], axis=1)
+                times = stamp + rec["dt"].astype(np.float64)
+                yield StoredScan(k, stamp, xyz, self._R[k], self._p[k], times, rec["i"])
 
     def close(self) -> None:
         """Close and delete the store's files."""

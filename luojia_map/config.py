@@ -213,9 +213,13 @@ class SurveyConfig:
     # (bits 2-3) confidence 01, dropped before the estimator sees them
     dynamic: bool = True  # remove what lies in space other scans saw through (DUFOMap)
     min_void: int = 1  # a dynamic cell was seen through by at least this many scans ...
-    void_ratio: float = 1.0  # ... and by at least this many times as many as hit it ...
+    void_ratio: float = 0.25  # ... and by at least this share of the scans that hit it (a
+    # walker who lingers at the end of a walk is hit by a few scans, then seen through) ...
     surface_guard: float = 4.0  # ... and borders no surface cell (hit more than this many
-    # times as often as seen through, plus one): a pillar's grazed flank is not a walker
+    # times as often as seen through, plus surface_floor): a pillar's grazed flank is not a
+    # walker; a cell hit, no surface, most of whose hit neighbours are dynamic is one too
+    surface_floor: float = 3.0  # scans; a surface is hit more often than this when no ray
+    # saw through it (fewer: a body's cell no later ray crossed, not a wall)
     rebuild_shift: float = 0.5  # cells; final poses (loop closure) moving a scan's points more
     # than this from the odometry's rebuild the occupancy grid from the scan store
 
@@ -346,10 +350,11 @@ class MapConfig:
                 "config keys 'survey.voxel' >= 0, 'survey.confirm_voxel' > 0, "
                 "'survey.min_scans' >= 1 and 'survey.min_void' >= 1"
             )
-        if not (sv.void_ratio >= 0 and sv.surface_guard >= 0 and sv.rebuild_shift >= 0):
+        limits = (sv.void_ratio, sv.surface_guard, sv.surface_floor, sv.rebuild_shift)
+        if not all(v >= 0 for v in limits):
             raise ConfigError(
                 "config keys 'survey.void_ratio', 'survey.surface_guard', "
-                "'survey.rebuild_shift' must be >= 0"
+                "'survey.surface_floor', 'survey.rebuild_shift' must be >= 0"
             )
         oc = self.occupancy
         if not (oc.void_margin >= 0 and 0 <= oc.void_fraction < 1):

@@ -111,6 +111,7 @@ REPORT_KEYS = {
     "final_state": dict,
     "input": dict,
     "exploration": dict,
+    "cleaning": dict,  # issue 14: the survey pass's removals (survey.enabled, the default)
 }
 INIT_KEYS = [
     "gravity",

@@ -180,16 +180,14 @@ def test_people_are_removed_and_the_site_kept(tmp_path: Path) -> None:
         assert rates.person_points_removed >= 0.98 and rates.static_points_kept >= 0.99
         from luojia_map.survey.final_pass import Poses
 
-        dyn = grid.dynamic_cells(1, 1.0, 4.0)
+        sv = cfg.survey
+        dyn = grid.dynamic_cells(sv.min_void, sv.void_ratio, sv.surface_guard, sv.surface_floor)
         occupied = int((grid.known()[1] >= 0).sum())
         cells = clean_grid(grid, world[kept], dyn, store, Poses(*store.odometry_poses()), cfg)
     keys, lo = grid.known()
     centres = (keys[lo >= 0] - 32768 + 0.5) * grid.resolution
     assert cells is not None and cells.dynamic > 50 and cells.after == len(centres) < occupied
-    # The issue asks for none; 13 cells of walkers lingering at the ends of their walks are
-    # left (their neighbours look like surfaces to the guard): the bound stays, unmet.
-    if ev.occupied_on_paths(sim, centres, grid.resolution) != 0:
-        pytest.xfail("occupied cells left on the walkers' paths (issue 14 asks for none)")
+    assert ev.occupied_on_paths(sim, centres, grid.resolution) == 0
 
 
 def test_las_export_carries_gps_time_scans_and_the_crs(stray_lab: Path, tmp_path: Path) -> None:

@@ -632,11 +632,12 @@ py::array_t<int64_t> cell_keys(const ScanCells& s, const std::vector<Cell>& list
 // DUFOMap's rule (Duberg et al., RA-L 2024): space a ray saw through is empty, so whatever
 // lies there at another time is not part of the site. A cell is *seen through* when at least
 // `min_void` scans saw through it and at least `ratio` times as many as hit it; it is
-// *dynamic* when, in addition, none of its 26 neighbours is a *surface*: a cell hit more than
-// `guard` times as often as seen through (plus one). DUFOMap's "ever seen empty" alone would
-// condemn the tangent cells of a pillar or a noisy wall, which rays graze where their scan
-// had no return; those border the surface's own cells, while a walker's cells border air
-// and each other.
+// *dynamic* when, in addition, neither it nor any of its 26 neighbours is a *surface*: a
+// cell hit more than `guard` times as often as seen through, plus `floor`. DUFOMap's "ever
+// seen empty" alone would condemn the tangent cells of a pillar or a noisy wall, which rays
+// graze where their scan had no return; those border the surface's own cells, while a
+// walker's cells border air and each other. A second pass (join_bodies) adds the cells of a
+// body that no later ray crossed.
 
 // The pool slots of a block's 27 neighbour blocks (-1: absent), from the sorted block table.
 std::vector<int64_t> neighbour_slots(const int64_t* bkeys, const int64_t* bslot, int64_t nkeys,
@@ -660,21 +661,24 @@ struct Evidence {
     const uint16_t* voids;
     const uint16_t* hits;
     uint16_t min_void;
-    double ratio, guard;
+    double ratio, guard, floor;
 
     bool seen_through(int64_t j) const {
         return voids[j] >= min_void && voids[j] >= ratio * hits[j];
     }
-    bool surface(int64_t j) const { return hits[j] > guard * voids[j] + 1.0; }
+    bool surface(int64_t j) const { return hits[j] > guard * voids[j] + floor; }
 };
 
-// Whether a neighbour of cell (x, y, z) of a block (its neighbour blocks' slots `nb`) is a
-// surface; cells of absent blocks are unknown, not surfaces.
-bool borders_surface(const Evidence& ev, const std::vector<int64_t>& nb, int64_t x, int64_t y,
-                     int64_t z) {
+// Calls f(index) with the pool index of each of the 26 neighbours of cell (x, y, z) of a
+// block (its neighbour blocks' slots `nb`; and of the cell itself with `self`) that lies in
+// a block the grid has; f returning true stops the walk.
+template <class F>
+void for_neighbours(const std::vector<int64_t>& nb, int64_t x, int64_t y, int64_t z, bool self,
+                    F f) {
     for (int dx = -1; dx <= 1; ++dx)
         for (int dy = -1; dy <= 1; ++dy)
             for (int dz = -1; dz <= 1; ++dz) {
+                if (!self && !dx && !dy && !dz) continue;
                 const int64_t nx = x + dx, ny = y + dy, nz = z + dz;
                 const int ox = nx < 0 ? 0 : (nx > kBlockMask ? 2 : 1);
                 const int oy = ny < 0 ? 0 : (ny > kBlockMask ? 2 : 1);
@@ -683,23 +687,60 @@ bool borders_surface(const Evidence& ev, const std::vector<int64_t>& nb, int64_t
                 if (slot < 0) continue;
                 const int64_t local = (nx & kBlockMask) | ((ny & kBlockMask) << kBlockBits) |
                                       ((nz & kBlockMask) << (2 * kBlockBits));
-                if (ev.surface(slot * kBlockCells + local)) return true;
+                if (f(slot * kBlockCells + local)) return;
             }
-    return false;
+}
+
+// Whether a cell or a neighbour is a surface; cells of absent blocks are unknown, not surfaces.
+bool borders_surface(const Evidence& ev, const std::vector<int64_t>& nb, int64_t x, int64_t y,
+                     int64_t z) {
+    bool found = false;
+    for_neighbours(nb, x, y, z, true, [&](int64_t j) { return found = ev.surface(j); });
+    return found;
+}
+
+// The second pass: a cell hit but no surface, most of whose hit neighbours (at least two) are
+// dynamic, is part of the same moving body: a walker's cell no later ray happened to cross
+// (a body's far side, the cells where it stood at the end of a walk) borders its own
+// seen-through cells, while a static cell beside a stray return borders its surface.
+void join_bodies(const Evidence& ev, const int64_t* keys, const int64_t* slots, int64_t nkeys,
+                 const int64_t* sb, int64_t nblocks, uint8_t* flags) {
+    const std::vector<uint8_t> first(flags, flags + nblocks * kBlockCells);
+    for (int64_t b = 0; b < nblocks; ++b) {
+        const int64_t base = b * kBlockCells;
+        std::vector<int64_t> nb;
+        for (int64_t i = 0; i < kBlockCells; ++i) {
+            const int64_t j = base + i;
+            if (first[j] || ev.hits[j] == 0 || ev.surface(j)) continue;
+            if (nb.empty()) nb = neighbour_slots(keys, slots, nkeys, sb[b]);
+            int hit = 0, dynamic = 0;
+            for_neighbours(nb, i & kBlockMask, (i >> kBlockBits) & kBlockMask,
+                           i >> (2 * kBlockBits), false, [&](int64_t q) {
+                               if (ev.hits[q] > 0) hit += 1, dynamic += first[q];
+                               return false;
+                           });
+            if (dynamic >= 2 && 2 * dynamic > hit) flags[j] = 1;
+        }
+    }
 }
 
 py::array_t<uint8_t> classify_cells(const carray<uint16_t>& void_pool,
                                     const carray<uint16_t>& hit_pool, const carray<int64_t>& bkeys,
                                     const carray<int64_t>& bslot, const carray<int64_t>& slot_bkey,
-                                    int64_t nblocks, int64_t min_void, double ratio, double guard) {
+                                    int64_t nblocks, int64_t min_void, double ratio, double guard,
+                                    double floor) {
     if (void_pool.ndim() != 2 || void_pool.shape(1) != kBlockCells || hit_pool.ndim() != 2 ||
         hit_pool.shape(1) != kBlockCells || void_pool.shape(0) < nblocks ||
         hit_pool.shape(0) < nblocks || slot_bkey.size() < nblocks || bkeys.size() != bslot.size())
         throw std::invalid_argument("classify_cells: pools and block tables do not match");
     py::array_t<uint8_t> out({static_cast<py::ssize_t>(nblocks), py::ssize_t(kBlockCells)});
     uint8_t* flags = out.mutable_data();
-    const Evidence ev{void_pool.data(), hit_pool.data(),
-                      static_cast<uint16_t>(std::clamp<int64_t>(min_void, 1, 65535)), ratio, guard};
+    const Evidence ev{void_pool.data(),
+                      hit_pool.data(),
+                      static_cast<uint16_t>(std::clamp<int64_t>(min_void, 1, 65535)),
+                      ratio,
+                      guard,
+                      floor};
     const int64_t* keys = bkeys.data();
     const int64_t* slots = bslot.data();
     const int64_t* sb = slot_bkey.data();
@@ -719,6 +760,7 @@ py::array_t<uint8_t> classify_cells(const carray<uint16_t>& void_pool,
             flags[base + i] = borders_surface(ev, nb, x, y, z) ? 0 : 1;
         }
     }
+    join_bodies(ev, keys, slots, nkeys, sb, nblocks, flags);
     return out;
 }
 
@@ -1157,7 +1199,7 @@ PYBIND11_MODULE(_grid_core, m) {
           "blocks they lack (GIL released).");
     m.def("classify_cells", &classify_cells, py::arg("void_pool"), py::arg("hit_pool"),
           py::arg("bkeys"), py::arg("bslot"), py::arg("slot_bkey"), py::arg("nblocks"),
-          py::arg("min_void"), py::arg("ratio"), py::arg("guard"),
+          py::arg("min_void"), py::arg("ratio"), py::arg("guard"), py::arg("floor") = 1.0,
           "1 in each dynamic cell: seen through by at least min_void scans and ratio times as "
           "many as hit it, with no surface neighbour (hit over guard times as often as seen "
           "through, plus one); else 0 (GIL released).");

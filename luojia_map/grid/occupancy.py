@@ -356,14 +356,16 @@ class OccupancyGrid:
         off = np.stack([local & (_BS - 1), (local >> _BB) & (_BS - 1), local >> 2 * _BB], axis=1)
         return base + off, self._void[slot, local], self._hits[slot, local]
 
-    def dynamic_cells(self, min_scans: int, ratio: float, guard: float) -> CellFlags:
+    def dynamic_cells(
+        self, min_scans: int, ratio: float, guard: float, floor: float = 1.0
+    ) -> CellFlags:
         """The cells where a return at any time was a moving object (compiled
         ``classify_cells``): seen through by at least ``min_scans`` scans and ``ratio`` times
         as many as hit them, next to no surface (a cell hit over ``guard`` times as often as
-        seen through, plus one)."""
+        seen through, plus ``floor``)."""
         flags = grid_core.classify_cells(
             self._void, self._hits, self._bkeys, self._bslot, self._slot_bkey, self._nblocks,
-            int(min_scans), float(ratio), float(guard),
+            int(min_scans), float(ratio), float(guard), float(floor),
         )  # fmt: skip
         return CellFlags(self, flags)
 

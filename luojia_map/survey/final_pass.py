@@ -95,7 +95,7 @@ def final_pass(
         rebuilt = True
     sv = config.survey
     dynamic = (
-        grid.dynamic_cells(sv.min_void, sv.void_ratio, sv.surface_guard)
+        grid.dynamic_cells(sv.min_void, sv.void_ratio, sv.surface_guard, sv.surface_floor)
         if grid is not None and sv.dynamic
         else None
     )
@@ -359,6 +359,7 @@ def _rules(config: MapConfig) -> dict[str, Any]:
         "dynamic_min_void_scans": sv.min_void,
         "dynamic_void_ratio": sv.void_ratio,
         "dynamic_surface_guard": sv.surface_guard,
+        "dynamic_surface_floor": sv.surface_floor,
         "void_margin_cells": oc.void_margin,
         "void_fraction": oc.void_fraction,
     }
@@ -375,7 +376,7 @@ def point_labels(
     (KEPT, NOISE or DYNAMIC), for checking the cleaning against ground truth."""
     poses = Poses(*store.odometry_poses()) if final_poses is None else final_poses
     sv = config.survey
-    dynamic = grid.dynamic_cells(sv.min_void, sv.void_ratio, sv.surface_guard)
+    dynamic = grid.dynamic_cells(sv.min_void, sv.void_ratio, sv.surface_guard, sv.surface_floor)
     voxels, _, _ = _accumulate(store, poses, config, dynamic)
     for s in store.scans():
         world = s.world(poses.R[s.index], poses.p[s.index])

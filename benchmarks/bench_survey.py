@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -45,9 +46,10 @@ def main() -> None:
             opts = SimOptions(emit_missing=True, stray_rate=0.001, people=people)
             simulate_to_file(scene, bag, "gentle", args.duration, 0, force=True, options=opts)
             speed: dict[bool, list[float]] = {True: [], False: []}
-            passes, store_mb = [], 0.0
+            passes, store_mb, voxels_mb, loads = [], 0.0, 0.0, []
             for _ in range(args.repeats):
                 for on in (False, True):
+                    loads.append(os.getloadavg()[0])
                     cfg = MapConfig().with_overrides({"survey": {"enabled": on}})
                     out = Path(tmp) / f"out-{on}"
                     res = run_mapping(bag, out, cfg, force=True)
@@ -55,7 +57,7 @@ def main() -> None:
                     if on:
                         c = json.loads((out / "report.json").read_text())["cleaning"]
                         passes.append(c["final_pass_s"])
-                        store_mb = c["store_mb"]
+                        store_mb, voxels_mb = c["store_mb"], c["voxels_mb"]
             row = _figures(scene, args.duration, people, Path(tmp) / "out-True")
             off, on_ = statistics.median(speed[False]), statistics.median(speed[True])
             row.update(
@@ -65,21 +67,25 @@ def main() -> None:
                 added_share=off / on_ - 1.0,
                 final_pass_s=statistics.median(passes),
                 store_mb_per_min=store_mb / args.duration * 60.0,
+                voxels_mb=voxels_mb,
+                load=statistics.median(loads),
             )
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(
         "\n| flight | scans/s without | with | wall added | final pass s | store MB/min | "
-        "survey p95 cm | survey ≤10 cm | coverage | map ≤10 cm | grid on surface |"
+        "voxels MB | survey p95 cm | survey ≤10 cm | coverage | map ≤10 cm | grid on surface | "
+        "load |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['flight']} | {r['scans_per_s_without']:.0f} | {r['scans_per_s_with']:.0f} | "
             f"{100 * r['added_share']:.0f} % | {r['final_pass_s']:.2f} | "
-            f"{r['store_mb_per_min']:.0f} | {100 * r['survey_p95']:.1f} | "
+            f"{r['store_mb_per_min']:.0f} | {r['voxels_mb']:.0f} | {100 * r['survey_p95']:.1f} | "
             f"{100 * r['survey_within']:.2f} % | {100 * r['coverage']:.1f} % | "
-            f"{100 * r['map_within']:.2f} % | {100 * r['grid_on_surface']:.2f} % |"
+            f"{100 * r['map_within']:.2f} % | {100 * r['grid_on_surface']:.2f} % | "
+            f"{r['load']:.1f} |"
         )
 
 

@@ -36,6 +36,7 @@ class CleaningReport:
     survey_points: int  # points in survey.ply (voxel means, or every kept point)
     store_points: int  # points the store held (every deskewed scan)
     store_mb: float  # its size on disk
+    voxels_mb: float  # memory of the survey voxels (grows with the surface seen, not the time)
     final_pass_s: float  # wall time of the final pass (grid rebuild included)
     rules: dict[str, Any]
 

@@ -145,6 +145,7 @@ def final_pass(
         survey_points=len(xyz) if sv.voxel > 0 else kept,
         store_points=points_in,
         store_mb=store.disk_bytes / 1e6,
+        voxels_mb=voxels.bytes / 1e6,
         final_pass_s=time.perf_counter() - t0,
         rules=_rules(config),
     )

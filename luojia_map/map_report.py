@@ -242,6 +242,7 @@ class MapReport:
     exploration: dict[str, Any] | None = None  # the occupancy grid's figures
     run: RunInfo | None = None  # the version, start time and command line of the run
     loop_closure: LoopClosureReport | None = None  # the pose graph (luojia_map.loop)
+    cleaning: dict[str, Any] | None = None  # the survey pass's removals (survey.cleaning)
 
     @property
     def scans_per_s(self) -> float:
@@ -281,4 +282,6 @@ class MapReport:
             out.update(dataclasses.asdict(self.run))
         if self.loop_closure is not None:
             out["loop_closure"] = self.loop_closure.to_dict()
+        if self.cleaning is not None:
+            out["cleaning"] = dict(self.cleaning)
         return out

@@ -51,6 +51,7 @@ from luojia_map.types import ImuSample, LidarScan, Trajectory, format_tum
 if TYPE_CHECKING:
     from luojia_map.loop.outputs import Closed
     from luojia_map.loop.stage import LoopClosure
+    from luojia_map.survey.final_pass import Poses
 
 OUTPUT_NAMES = MAP_FOLDER_FILES  # what a run writes; io knows them to tell a map folder
 
@@ -370,14 +371,17 @@ def run_mapping(
     t_start = time.perf_counter()
     # The recording is opened (its topics and units checked) before the folder is made, so a
     # wrong path or topic leaves nothing behind; OutputDir removes a folder it made for a run
-    # that then fails.
+    # that then fails. With the survey on, its scan store is the only copy of the scans kept
+    # (the loop stage then keeps poses only, and the final pass rebuilds at its poses).
     with (
         open_recording(
             input_path, lidar_topic=lidar_topic, imu_topic=imu_topic, imu_units=cfg.imu.units
         ) as rec,
         OutputDir(out, OUTPUT_NAMES, force=force) as od,
-        _loop_stage(cfg, od.path) as loop,
+        _survey_store(od, cfg) as store,
+        _loop_stage(cfg, od.path, keep_scans=store is None) as loop,
     ):
+        source = _without_tagged_noise(rec, cfg)
         background = (
             BackgroundBuilder(occupancy, cfg.occupancy.queue_depth)
             if occupancy is not None
@@ -385,21 +389,22 @@ def run_mapping(
         )
         try:
             res = run_odometry(
-                rec,
+                source,
                 cfg,
                 no_imu=no_imu,
                 max_scans=max_scans,
                 grid_builder=grid_builder or background,
                 progress=progress,
                 keep_partial_on_interrupt=True,
-                on_scan=loop.add if loop is not None else None,
+                on_scan=_fan_out(store, loop),
             )
         finally:
-            if background is not None:
-                # A few queued scans still land. The reading is over (finished, or
-                # stopped by a first Ctrl-C), so a press now is dropped, as while saving.
-                with signals_deferred(redeliver=False):
-                    background.close()
+            # A few queued scans still land. The reading is over (finished, or
+            # stopped by a first Ctrl-C), so a press now is dropped, as while saving.
+            with signals_deferred(redeliver=False):
+                for worker in (background, store):
+                    if worker is not None:
+                        worker.close()
         info = InputReport(
             path=str(Path(input_path)),
             container=getattr(rec, "container", None),
@@ -412,6 +417,11 @@ def run_mapping(
             raise RecordingError(f"{input_path}: no LiDAR scan could be processed")
         closed = _close_loops(loop, res, cfg, grid=occupancy is not None)
         res, occupancy = _with_closures(res, closed, occupancy)
+        cleaning = None
+        if store is not None:
+            res, cleaning = _survey_pass(
+                store, res, cfg, occupancy, od, source, _final_poses(closed)
+            )
         wall = time.perf_counter() - t_start  # the whole run, reading included
         report = MapReport(
             res.odometry,
@@ -420,11 +430,14 @@ def run_mapping(
             exploration=_exploration(occupancy, background, res.odometry.duration_s, wall),
             run=run_info,
             loop_closure=closed.report,
+            cleaning=cleaning,
         )
         # The first Ctrl-C asked for these files, and a run that got this far is complete:
         # a press while saving is dropped rather than leave a half-written set.
         with signals_deferred(redeliver=False):
             paths = _write_outputs(od, res, report, cfg, occupancy, closed.segments)
+        if cleaning is not None:
+            paths["survey.ply"] = od.file("survey.ply")
     if res.interrupted:
         raise Interrupted(
             f"interrupted after {report.odometry.scans} scans; partial outputs written to {out}"
@@ -435,14 +448,20 @@ def run_mapping(
 
 
 @contextlib.contextmanager
-def _loop_stage(cfg: MapConfig, folder: Path) -> Iterator[LoopClosure | None]:
-    """The loop closure stage with its scan spool in ``folder`` (None when it is off)."""
+def _loop_stage(
+    cfg: MapConfig, folder: Path, *, keep_scans: bool
+) -> Iterator[LoopClosure | None]:
+    """The loop closure stage (None when it is off), with a spool of the scans in ``folder``
+    to rebuild the map from when ``keep_scans`` (no survey store keeps them)."""
     if not cfg.loop_closure.enabled:
         yield None
         return
     from luojia_map.loop.rebuild import ScanSpool
     from luojia_map.loop.stage import LoopClosure
 
+    if not keep_scans:
+        yield LoopClosure(cfg.loop_closure, None)
+        return
     spool = ScanSpool(folder)
     try:
         yield LoopClosure(cfg.loop_closure, spool)
@@ -487,6 +506,120 @@ def _with_closures(
     return res, closed.occupancy if closed.occupancy is not None else occupancy
 
 
+class _StoreFeed:
+    """``on_scan`` of run_odometry: each deskewed scan into the scan store and the live
+    survey voxels (:class:`~luojia_map.survey.feed.SurveyFeed`), on a worker thread of its
+    own: the store's writes and the voxel sums overlap the estimator, and its thread never
+    waits on the GIL for them. :meth:`close` waits for the queued scans."""
+
+    def __init__(self, feed: Any, depth: int) -> None:
+        self.feed = feed
+        self.store = feed.store
+        self._worker = BackgroundWorker(feed.add, depth, "survey")
+
+    def add(self, r: ScanResult) -> None:
+        if r.point_times is not None:
+            self._worker.put(r.stamp, r.R, r.p, r.points_world, r.point_times, r.intensity)
+
+    def close(self) -> None:
+        self._worker.close()
+
+
+@contextlib.contextmanager
+def _survey_store(od: OutputDir, cfg: MapConfig) -> Iterator[_StoreFeed | None]:
+    """The run's scan store in the output folder (removed however the run ends), or None
+    when ``survey.enabled`` is off."""
+    if not cfg.survey.enabled:
+        yield None
+        return
+    from luojia_map.survey import ScanStore, SurveyFeed
+
+    with ScanStore(od.path / ".scan-store.tmp") as store:
+        feed = _StoreFeed(SurveyFeed(store, cfg), cfg.occupancy.queue_depth)
+        try:
+            yield feed
+        finally:
+            with signals_deferred(redeliver=False):
+                feed.close()
+
+
+def _without_tagged_noise(rec: Any, cfg: MapConfig) -> Any:
+    """The recording less its Livox-tagged noise returns (``survey.drop_tagged_noise``)."""
+    if not (cfg.survey.enabled and cfg.survey.drop_tagged_noise):
+        return rec
+    from luojia_map.survey import TaggedNoiseDropped
+
+    return TaggedNoiseDropped(rec)
+
+
+def _survey_pass(
+    feed: _StoreFeed,
+    res: OdometryResult,
+    cfg: MapConfig,
+    occupancy: Any,
+    od: OutputDir,
+    source: Any,
+    final_poses: Poses | None = None,
+) -> tuple[OdometryResult, dict[str, Any] | None]:
+    """survey.ply (staged), the cleaned map and grid from the stored scans at their final
+    poses (the odometry's, or the pose graph's ``final_poses``).
+
+    A Ctrl-C here keeps the odometry's map and grid (uncleaned), no survey.ply, and marks
+    the run interrupted.
+    """
+    from luojia_map.survey import final_pass
+
+    staged = od.staged("survey.ply")
+    try:
+        out = final_pass(
+            feed.store,
+            cfg,
+            grid=occupancy.grid if occupancy is not None else None,
+            final_poses=final_poses,
+            survey_path=staged,
+            tagged_points=getattr(source, "dropped", 0),
+            live=feed.feed.voxels,
+        )
+    except KeyboardInterrupt:
+        staged.unlink(missing_ok=True)
+        odometry = dataclasses.replace(res.odometry, interrupted=True)
+        return dataclasses.replace(
+            res, report=dataclasses.replace(res.report, odometry=odometry)
+        ), None
+    if occupancy is not None and out.grid is not None:
+        occupancy.grid = out.grid
+    odometry = dataclasses.replace(res.odometry, map_points=len(out.map_points))
+    res = dataclasses.replace(
+        res,
+        map_points=out.map_points,
+        map_intensity=out.map_intensity,
+        report=dataclasses.replace(res.report, odometry=odometry),
+    )
+    return res, out.report.to_dict()
+
+
+def _fan_out(*stages: Any) -> Callable[[ScanResult], None] | None:
+    """``on_scan`` for every stage that is on (None when none is: no points kept)."""
+    adds = [stage.add for stage in stages if stage is not None]
+    if not adds:
+        return None
+
+    def add(r: ScanResult) -> None:
+        for each in adds:
+            each(r)
+
+    return add
+
+
+def _final_poses(closed: Closed) -> Poses | None:
+    """The pose graph's poses for the survey's final pass (None: the filter's stand)."""
+    from luojia_map.survey.final_pass import Poses
+
+    if closed.poses is None:
+        return None
+    return Poses(closed.poses[:, :3, :3].copy(), closed.poses[:, :3, 3].copy())
+
+
 def _exploration(
     occupancy: Any, background: BackgroundBuilder | None, duration: float, wall: float
 ) -> dict[str, Any] | None:
@@ -506,26 +639,26 @@ def _exploration(
     return figures
 
 
-class BackgroundBuilder:
-    """Feeds a grid builder from a worker thread, so ray casting overlaps the estimator.
+class BackgroundWorker:
+    """Runs ``job(*args)`` for each :meth:`put` in order on a worker thread, so the work
+    overlaps the estimator.
 
-    The compiled ray caster releases the GIL (numpy does inside its array loops), so on two
-    cores the occupancy update of scan k runs while scan k+1 is registered. A bounded queue
-    keeps at most ``depth`` scans waiting (``occupancy.queue_depth``: memory stays flat); an
-    error in the worker is raised again at :meth:`close`. ``waited_s`` is the time the
-    estimator's thread spent blocked on the grid (a full queue, the final drain): what the grid
-    added to the run.
+    Compiled kernels release the GIL (numpy does inside its array loops), so on two cores
+    the job for scan k runs while scan k+1 is registered. A bounded queue keeps at most
+    ``depth`` scans waiting (memory stays flat); an error in the worker is raised again at
+    :meth:`close`. ``waited_s`` is the time the estimator's thread spent blocked on the
+    worker (a full queue, the final drain): what the job added to the run.
     """
 
-    def __init__(self, builder: GridBuilder, depth: int) -> None:
+    def __init__(self, job: Callable[..., None], depth: int, name: str) -> None:
         import queue
         import threading
 
-        self.builder = builder
-        self._queue: queue.Queue[tuple[np.ndarray, np.ndarray] | None] = queue.Queue(maxsize=depth)
+        self._job = job
+        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(maxsize=depth)
         self._error: BaseException | None = None
         self.waited_s = 0.0
-        self._thread = threading.Thread(target=self._work, name="occupancy", daemon=True)
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
         self._thread.start()
 
     def _work(self) -> None:
@@ -535,30 +668,45 @@ class BackgroundBuilder:
                 return
             if self._error is None:
                 try:
-                    self.builder.insert_scan(*item)
+                    self._job(*item)
                 except BaseException as exc:  # kept for close(): a thread cannot raise
                     self._error = exc
 
-    def insert_scan(self, origin_world: np.ndarray, points_world: np.ndarray) -> None:
+    def put(self, *args: Any) -> None:
         if self._error is not None:
             raise self._error
         t = time.perf_counter()
         # A Ctrl-C raised inside Queue.put (waiting on a full queue) can leave the queue's
         # condition without the worker's wakeup, and close() then waits forever: the signal
-        # is held until the put is done, then raised (at most one scan's grid time later).
+        # is held until the put is done, then raised (at most one scan's job time later).
         with signals_deferred():
-            self._queue.put((origin_world, points_world))
+            self._queue.put(args)
         self.waited_s += time.perf_counter() - t
 
     def close(self) -> None:
-        """Wait for the queued scans; re-raise the worker's error, if any."""
+        """Wait for the queued scans; re-raise the worker's error, if any (once: a second
+        close does nothing)."""
         if self._thread.is_alive():
             t = time.perf_counter()
             self._queue.put(None)
             self._thread.join()
             self.waited_s += time.perf_counter() - t
-        if self._error is not None:
-            raise self._error
+        error, self._error = self._error, None
+        if error is not None:
+            raise error
+
+
+class BackgroundBuilder(BackgroundWorker):
+    """Feeds a grid builder from a worker thread (:class:`BackgroundWorker`), so ray casting
+    overlaps the estimator; ``waited_s`` is what the grid added to the run
+    (``occupancy.queue_depth`` scans may wait)."""
+
+    def __init__(self, builder: GridBuilder, depth: int) -> None:
+        self.builder = builder
+        super().__init__(builder.insert_scan, depth, "occupancy")
+
+    def insert_scan(self, origin_world: np.ndarray, points_world: np.ndarray) -> None:
+        self.put(origin_world, points_world)
 
 
 def _occupancy_builder(cfg: MapConfig) -> Any:

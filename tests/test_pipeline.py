@@ -115,6 +115,7 @@ REPORT_KEYS = {
     "started_utc": str,
     "command_line": list,
     "loop_closure": dict,
+    "cleaning": dict,  # issue 14: the survey pass's removals (survey.enabled, the default)
 }
 INIT_KEYS = [
     "gravity",

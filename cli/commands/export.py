@@ -33,6 +33,13 @@ class Format(str, enum.Enum):
     png = "png"
 
 
+class Cloud(str, enum.Enum):
+    """The clouds of a map folder: the dense survey cloud or the thinned registration map."""
+
+    survey = "survey"
+    thinned = "thinned"
+
+
 @command(
     "export",
     help="Export a map in the format of the output file's suffix: a cloud (PLY, PCD, LAS, "
@@ -41,6 +48,8 @@ class Format(str, enum.Enum):
         "luojia export flight.luojia --to flight.laz",
         "luojia export flight.luojia --to floor.pgm --height 1.0",
         "luojia export flight.luojia --to site.ply --transform control_points.csv",
+        "luojia export flight.luojia --to site.laz --crs EPSG:32650",
+        "luojia export flight.luojia --to thinned.ply --cloud thinned",
     ],
 )
 def export_command(
@@ -90,6 +99,20 @@ def export_command(
             "(map_x,map_y,map_z,survey_x,survey_y,survey_z) fitted as a similarity.",
         ),
     ] = None,
+    cloud: Annotated[
+        Cloud | None,
+        typer.Option(
+            "--cloud",
+            help="Which cloud of a map folder: survey (survey.ply, the default when present) "
+            "or thinned (map.ply).",
+        ),
+    ] = None,
+    crs: Annotated[
+        str | None,
+        typer.Option(
+            "--crs", metavar="EPSG:NNNN", help="Coordinate system for .las/.laz headers."
+        ),
+    ] = None,
     force: Annotated[bool, flag("force", "Overwrite existing outputs.")] = False,
 ) -> None:
     from luojia_map.export import POINT_FORMATS, export_map, load_transform
@@ -116,6 +139,8 @@ def export_command(
             resolution=resolution,
             transform=tr,
             force=force,
+            cloud=cloud.value if cloud is not None else None,
+            crs=crs,
         )
     for w in result.warnings:
         print_warning(w)

@@ -23,6 +23,7 @@ MAP_FOLDER_FILES = (
     "trajectory.tum",
     "odometry.tum",
     "map.ply",
+    "survey.ply",
     "occupancy.bt",
     "report.json",
     "config.toml",

@@ -61,6 +61,7 @@ class ScanResult:
     # the filter's 6×6 pose covariance at ``stamp``: [δθ (body, right), δp (world)] (the
     # pose block of P; the loop closure's odometry edges are composed from it)
     pose_cov: np.ndarray = field(default_factory=lambda: np.full((6, 6), np.nan))
+    point_times: np.ndarray | None = None  # (N,) each world point's time (with points_world)
 
 
 def _add_times(total: dict[str, float], more: dict[str, float]) -> None:
@@ -220,6 +221,7 @@ class LioOdometry:
             min_eig_pos=min_eig_pos,
             timings_ms=tm,
             pose_cov=fit.P[:6, :6].copy(),
+            point_times=prepared.times if self.keep_points else None,
         )
 
     def _prepare(self, scan: LidarScan) -> PreparedScan | None:

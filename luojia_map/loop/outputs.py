@@ -25,6 +25,7 @@ class Closed:
 
     report: LoopClosureReport
     trajectory: Trajectory | None = None
+    poses: np.ndarray | None = None  # (N, 4, 4) the optimised body pose of every scan
     map_points: np.ndarray | None = None
     map_intensity: np.ndarray | None = None
     occupancy: Any = None  # the rebuilt grid builder
@@ -44,7 +45,10 @@ def close_loops(
     if not outcome.moved:
         return Closed(outcome.report, segments=outcome.segments)
     closed = Closed(
-        outcome.report, trajectory=outcome.trajectory(filtered.meta), segments=outcome.segments
+        outcome.report,
+        trajectory=outcome.trajectory(filtered.meta),
+        poses=outcome.poses,
+        segments=outcome.segments,
     )
     if stage.spool is not None:
         built = rebuild(stage.spool, outcome.poses, cfg, grid)

@@ -29,7 +29,11 @@ def test_info_on_a_map_folder_summarises_it(lab_map: Path, tmp_path: Path) -> No
     out = proc.stdout
     assert "a luojia map folder: 80 scans, 8.000 s" in out and "ply-folder" not in out
     assert "free space (plan start/goal inside): x " in out
-    assert "files: trajectory.tum, map.ply, occupancy.bt, report.json" in out
+    files = next(line for line in out.splitlines() if line.startswith("files: "))
+    listed = files.removeprefix("files: ").split(", ")
+    assert {"trajectory.tum", "odometry.tum", "map.ply", "survey.ply", "occupancy.bt"} <= set(
+        listed
+    ) and {"report.json", "report.html"} <= set(listed), files
     assert f"--map {lab_map} --start first-pose --goal last-pose" in out
     doc = json.loads(luojia(["info", str(lab_map), "--json"], cwd=tmp_path).stdout)
     assert doc["container"] == "luojia-map-folder" and doc["scans"] == 80

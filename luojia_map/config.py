@@ -3,9 +3,10 @@
 The tree is ``MapConfig`` → sections (``preprocess``, ``imu``, ``estimator``, ``map``,
 ``lidar_only``, ``occupancy``, ``loop_closure``, ``survey``, ``output``). A TOML file may
 set any subset (a key it lacks, one added since it was written too, takes the default);
-``to_toml()`` writes the full, effective configuration so a run can be repeated exactly. Defaults start from
-FAST-LIO2's ``mid360`` config (Xu et al., T-RO 2022) and were then tuned for accuracy on
-indoor MID-360 flights (0.2-0.3 m voxels instead of 0.5 m, see each field's comment).
+``to_toml()`` writes the full, effective configuration so a run can be repeated exactly.
+Defaults start from FAST-LIO2's ``mid360`` config (Xu et al., T-RO 2022) and were then tuned
+for accuracy on indoor MID-360 flights (0.2-0.3 m voxels instead of 0.5 m, see each field's
+comment).
 """
 
 from __future__ import annotations
@@ -209,6 +210,8 @@ class SurveyConfig:
     # this share of the middle one (a plane, not an edge or a corner)
     confirm_voxel: float = 0.05  # m; with voxel 0, the voxel the noise test counts scans in
     min_scans: int = 2  # noise: a voxel no other scan confirms (hit by fewer scans) is dropped
+    max_unconfirmed: float = 0.5  # share of returns in unconfirmed voxels above which the
+    # cloud is too sparse for the rules (far outdoor returns): nothing is removed, and said
     drop_tagged_noise: bool = True  # Livox tag noise bits: spatial (bits 0-1) or intensity
     # (bits 2-3) confidence 01, dropped before the estimator sees them
     dynamic: bool = True  # remove what lies in space other scans saw through (DUFOMap)

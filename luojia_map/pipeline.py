@@ -448,9 +448,7 @@ def run_mapping(
 
 
 @contextlib.contextmanager
-def _loop_stage(
-    cfg: MapConfig, folder: Path, *, keep_scans: bool
-) -> Iterator[LoopClosure | None]:
+def _loop_stage(cfg: MapConfig, folder: Path, *, keep_scans: bool) -> Iterator[LoopClosure | None]:
     """The loop closure stage (None when it is off), with a spool of the scans in ``folder``
     to rebuild the map from when ``keep_scans`` (no survey store keeps them)."""
     if not cfg.loop_closure.enabled:
@@ -534,7 +532,7 @@ def _survey_store(od: OutputDir, cfg: MapConfig) -> Iterator[_StoreFeed | None]:
         return
     from luojia_map.survey import ScanStore, SurveyFeed
 
-    with ScanStore(od.path / ".scan-store.tmp") as store:
+    with ScanStore(od.path) as store:
         feed = _StoreFeed(SurveyFeed(store, cfg), cfg.occupancy.queue_depth)
         try:
             yield feed
@@ -588,7 +586,8 @@ def _survey_pass(
         ), None
     if occupancy is not None and out.grid is not None:
         occupancy.grid = out.grid
-    odometry = dataclasses.replace(res.odometry, map_points=len(out.map_points))
+    warnings = res.odometry.warnings + ([out.report.skipped] if out.report.skipped else [])
+    odometry = dataclasses.replace(res.odometry, map_points=len(out.map_points), warnings=warnings)
     res = dataclasses.replace(
         res,
         map_points=out.map_points,

@@ -165,6 +165,7 @@ def test_a_folder_of_an_earlier_version_gets_a_page(map_dir: Path, tmp_path: Pat
     rep = json.loads((old / "report.json").read_text())
     for key in ("stretches", "carried_scans"):  # an earlier release had no stretches
         rep["degeneracy"].pop(key, None)
+    rep.pop("loop_closure", None)  # nor loop closure
     (old / "report.json").write_text(json.dumps(rep))
     assert run(["report", str(old)]) == 0
     html = (old / MAP_PAGE).read_text()

@@ -23,7 +23,7 @@ from support import survey_eval as ev
 
 def test_scan_store_gives_back_each_scan_in_its_body_frame(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
-    store = ScanStore(tmp_path / "store")
+    store = ScanStore(tmp_path)
     R = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
     p = np.array([1.0, 2.0, 3.0])
     body = rng.uniform(-5, 5, (100, 3))
@@ -38,8 +38,9 @@ def test_scan_store_gives_back_each_scan_in_its_body_frame(tmp_path: Path) -> No
     assert store.disk_bytes == 100 * 20 and np.isclose(
         store.reach[0], np.linalg.norm(body, axis=1).max(), atol=1e-5
     )
+    assert list(tmp_path.iterdir()) == []  # an unnamed file: nothing to leave behind
     store.close()
-    assert not (tmp_path / "store").exists()
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_survey_ply_round_trip_keeps_times_scans_and_far_coordinates(tmp_path: Path) -> None:

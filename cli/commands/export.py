@@ -109,9 +109,7 @@ def export_command(
     ] = None,
     crs: Annotated[
         str | None,
-        typer.Option(
-            "--crs", metavar="EPSG:NNNN", help="Coordinate system for .las/.laz headers."
-        ),
+        typer.Option("--crs", metavar="EPSG:NNNN", help="Coordinate system for .las/.laz headers."),
     ] = None,
     force: Annotated[bool, flag("force", "Overwrite existing outputs.")] = False,
 ) -> None:

@@ -114,16 +114,21 @@ def map_command(
             command_line=invocation(),
         )
     rep, odo = result.report, result.report.odometry
+    loops = rep.loop_closure
+    if loops is not None and loops.enabled and loops.skipped is None:
+        say(
+            f"loop closure: {_count(len(loops.accepted), 'closure')} accepted "
+            f"({loops.rejected} refused) over {_count(loops.submaps, 'submap')}, largest "
+            f"correction {loops.max_correction_m:.2f} m"
+        )
     say(
         f"{odo.scans} scans in {rep.wall_s:.1f} s ({rep.scans_per_s:.1f} scans/s, "
         f"{rep.realtime_factor:.1f}x real time), {odo.map_points} map points"
         f"{' [LiDAR-only]' if odo.lidar_only else ''} -> {result.out_dir}"
     )
-    loops = rep.loop_closure
-    if loops is not None and loops.enabled and loops.skipped is None:
-        say(
-            f"loop closure: {len(loops.accepted)} closures accepted ({loops.rejected} refused) "
-            f"over {loops.submaps} submaps, largest correction {loops.max_correction_m:.2f} m"
-        )
     for w in odo.warnings:
         print_warning(w, to=console)
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"

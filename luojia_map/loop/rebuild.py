@@ -12,11 +12,9 @@ when the run ends. Runs without an accepted closure never read it.
 from __future__ import annotations
 
 import os
-import shutil
 import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,8 +27,8 @@ class ScanSpool:
     """Every scan's deskewed points (IMU body frame), intensities and LiDAR origin, on disk."""
 
     def __init__(self, folder: str | os.PathLike[str] | None = None) -> None:
-        self._dir = Path(tempfile.mkdtemp(prefix=".luojia-scans-", dir=folder))
-        self._file = open(self._dir / "scans.bin", "wb+")
+        # unnamed (O_TMPFILE where the file system has it): even a kill -9 leaves nothing
+        self._file = tempfile.TemporaryFile(prefix=".luojia-scans-", dir=folder)
         self._index: list[tuple[int, int, np.ndarray]] = []  # byte offset, points, origin
         self._offset = 0
 
@@ -67,7 +65,6 @@ class ScanSpool:
 
     def close(self) -> None:
         self._file.close()
-        shutil.rmtree(self._dir, ignore_errors=True)
 
 
 @dataclass

@@ -39,6 +39,7 @@ class CleaningReport:
     voxels_mb: float  # memory of the survey voxels (grows with the surface seen, not the time)
     final_pass_s: float  # wall time of the final pass (grid rebuild included)
     rules: dict[str, Any]
+    skipped: str | None = None  # why nothing was removed (a cloud too sparse for the rules)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -103,9 +103,21 @@ def final_pass(
         voxels, dyn_map, dynamic_points = _without_dynamic(live, config, dynamic)
     else:
         voxels, dyn_map, dynamic_points = _accumulate(store, poses, config, dynamic)
-    noise_points = int(voxels.points_below(sv.min_scans))
+    min_scans, skipped = sv.min_scans, None
+    unconfirmed = voxels.points_below(min_scans) / max(store.num_points - dynamic_points, 1)
+    if unconfirmed > sv.max_unconfirmed:
+        # The rules' premise fails: a surface is not hit by several scans per voxel (far,
+        # sparse returns: a road 100 m out). Removing what they flag would gut the maps.
+        skipped = (
+            f"{unconfirmed:.0%} of the returns fall in survey voxels no other scan hits (more "
+            f"than survey.max_unconfirmed = {sv.max_unconfirmed:.0%}): the cloud is too "
+            "sparse to tell noise or moving objects from the site; nothing was removed"
+        )
+        min_scans, dynamic = 1, None
+        voxels, dyn_map, dynamic_points = _accumulate(store, poses, config, None)
+    noise_points = int(voxels.points_below(min_scans))
     flat = sv.flatness if sv.smooth and sv.voxel > 0 else 0.0
-    xyz, inten, t, scan, count, _ = voxels.voxels(sv.min_scans, flat)
+    xyz, inten, t, scan, count, _ = voxels.voxels(min_scans, flat)
     if sv.voxel > 0:
         whole = SurveyCloud(xyz, inten, t, scan.astype(np.int64))
         cloud: SurveyCloud | None = whole
@@ -117,7 +129,9 @@ def final_pass(
         if survey_path is None:
             raise ValueError("survey.voxel = 0 streams every point: give a survey_path")
         kept = int(count.sum())
-        map_pts, map_int = _stream_points(store, poses, config, dynamic, voxels, survey_path, kept)
+        map_pts, map_int = _stream_points(
+            store, poses, config, dynamic, voxels, survey_path, kept, min_scans
+        )
         cloud = None
     points_in = store.num_points
     static_map = _map_keys(voxels.voxels(1)[0], config)  # noise included
@@ -148,6 +162,7 @@ def final_pass(
         voxels_mb=voxels.bytes / 1e6,
         final_pass_s=time.perf_counter() - t0,
         rules=_rules(config),
+        skipped=skipped,
     )
     return SurveyResult(cloud, map_pts, map_int, grid, report)
 
@@ -301,10 +316,11 @@ def _stream_points(
     voxels: Any,
     path: str | Path,
     count: int,
+    n: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """survey.voxel = 0: every kept point written in scan order; the thinned map of them."""
+    """survey.voxel = 0: every kept point (in a voxel ``n`` scans hit) written in scan order;
+    the thinned map of them."""
     thin = grid_core.VoxelCloud(config.map.voxel)
-    n = config.survey.min_scans
     with SurveyWriter(path, count, offset_for(*_extent(store, poses))) as out:
         for s in store.scans():
             world = s.world(poses.R[s.index], poses.p[s.index])

@@ -9,13 +9,15 @@ with the scan's index, end time and odometry pose kept in a small index. The fin
 pose times the inverse of its odometry pose, so nothing about its place is frozen into the
 store. Memory stays flat (a scan is written and forgotten; the index holds about 0.1 MB per
 minute); the disk holds 20 bytes per point, 2 MB/s of MID-360 flight at the default
-``preprocess.every_nth = 2`` (about 120 MB per minute). The store lives in the output
-folder's staging area and is removed when the run ends, however it ends.
+``preprocess.every_nth = 2`` (about 120 MB per minute). The store is an unnamed file in
+the output folder (``O_TMPFILE``): it is gone when the run ends, however it ends (a kill -9
+included).
 """
 
 from __future__ import annotations
 
-import shutil
+import os
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,8 +62,7 @@ class ScanStore:
     def __init__(self, folder: str | Path) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
-        self._path = self.folder / "points.bin"
-        self._file = self._path.open("wb")
+        self._file = tempfile.TemporaryFile(prefix=".scan-store-", dir=self.folder)
         self._stamps: list[float] = []
         self._R: list[np.ndarray] = []
         self._p: list[np.ndarray] = []
@@ -115,22 +116,18 @@ class ScanStore:
     def scans(self) -> Iterator[StoredScan]:
         """Every scan in order, read one at a time."""
         self._file.flush()
-        offset = 0
-        with self._path.open("rb") as fh:
-            for k, n in enumerate(self._counts):
-                fh.seek(offset)
-                rec = np.fromfile(fh, RECORD, count=n)
-                offset += n * RECORD.itemsize
-                stamp = self._stamps[k]
-                xyz = np.stack([rec["x"], rec["y"], rec["z"]], axis=1)
-                times = stamp + rec["dt"].astype(np.float64)
-                yield StoredScan(k, stamp, xyz, self._R[k], self._p[k], times, rec["i"])
+        fd, offset = self._file.fileno(), 0
+        for k, n in enumerate(self._counts):
+            rec = np.frombuffer(os.pread(fd, n * RECORD.itemsize, offset), RECORD)
+            offset += n * RECORD.itemsize
+            stamp = self._stamps[k]
+            xyz = np.stack([rec["x"], rec["y"], rec["z"]], axis=1)
+            times = stamp + rec["dt"].astype(np.float64)
+            yield StoredScan(k, stamp, xyz, self._R[k], self._p[k], times, rec["i"])
 
     def close(self) -> None:
-        """Close and delete the store's files."""
-        if not self._file.closed:
-            self._file.close()
-        shutil.rmtree(self.folder, ignore_errors=True)
+        """Close the store (its unnamed file goes with it)."""
+        self._file.close()
 
     def __enter__(self) -> ScanStore:
         return self

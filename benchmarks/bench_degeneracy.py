@@ -58,6 +58,9 @@ VARIANTS: dict[str, str | None] = {
     "luojia-nooccupancy": "[occupancy]\nenabled = false\n",
     "luojia-nooverview": "[output]\noverview = false\n",
     "luojia-bare": "[occupancy]\nenabled = false\n\n[output]\noverview = false\n",
+    "luojia-noloop": "[loop_closure]\nenabled = false\n",
+    "luojia-nosurvey": "[survey]\nenabled = false\n",
+    "luojia-odometry": "[loop_closure]\nenabled = false\n\n[survey]\nenabled = false\n",
 }
 #: How often (s) the resident memory of a running child is sampled (its growth over the run).
 RSS_PERIOD_S = 0.25
@@ -185,9 +188,15 @@ def map_flight(data: Path, flight: str, variant: str, out: Path, keep: bool) -> 
         report = json.loads((folder / "report.json").read_text())
         row = map_row(flight, variant, report, child)
         row.update(score(folder / "trajectory.tum", gt_of(bag)))
+        # the filter's own trajectory (loop closure writes the optimised one as trajectory.tum):
+        # its ATE is the run's without closures, and its stretches are the filter's claims
+        filtered = folder / "odometry.tum"
+        if not filtered.exists():
+            filtered = folder / "trajectory.tum"
+        row["ate_filter_m"] = score(filtered, gt_of(bag))["ate_m"]
         if keep:
             row["coverage"] = stretch_coverage(
-                folder / "trajectory.tum", gt_of(bag), report["degeneracy"].get("stretches", [])
+                filtered, gt_of(bag), report["degeneracy"].get("stretches", [])
             )
     return row
 
@@ -212,6 +221,22 @@ def map_row(flight: str, variant: str, report: dict[str, Any], child: dict[str, 
         "degenerate_scans": deg.get("degenerate_scans"),
         "carried_scans": deg.get("carried_scans"),
         "stretches": len(deg.get("stretches", [])),
+        **loop_row(report.get("loop_closure")),
+        "final_pass_s": (report.get("cleaning") or {}).get("final_pass_s"),
+    }
+
+
+def loop_row(loop: dict[str, Any] | None) -> dict[str, Any]:
+    """The loop closure's figures of a run (None where it was off)."""
+    if not loop or not loop.get("enabled"):
+        return {"closures": None}
+    accepted = [c for c in loop.get("closures", []) if c.get("accepted")]
+    return {
+        "closures": len(accepted),
+        "closures_rejected": loop.get("rejected"),
+        "submaps": loop.get("submaps"),
+        "max_correction_m": loop.get("max_correction_m"),
+        "optimisation_s": loop.get("optimisation_s"),
     }
 
 

@@ -198,6 +198,7 @@ def map_flight(data: Path, flight: str, variant: str, out: Path, keep: bool) -> 
             row["coverage"] = stretch_coverage(
                 filtered, gt_of(bag), report["degeneracy"].get("stretches", [])
             )
+            row["closure_errors"] = closure_errors(report.get("loop_closure"), gt_of(bag))
     return row
 
 
@@ -237,6 +238,8 @@ def loop_row(loop: dict[str, Any] | None) -> dict[str, Any]:
         "submaps": loop.get("submaps"),
         "max_correction_m": loop.get("max_correction_m"),
         "optimisation_s": loop.get("optimisation_s"),
+        "search_s": loop.get("search_s"),
+        "submap_mb": loop.get("submap_mb"),
     }
 
 
@@ -246,6 +249,36 @@ def score(trajectory: Path, gt: Path) -> dict[str, float]:
 
     s = evaluate_files(trajectory, gt)
     return {"ate_m": float(s["ate_rmse_m"]), "path_m": float(s["path_length_m"])}
+
+
+def closure_errors(loop: dict[str, Any] | None, gt: Path) -> list[dict[str, float]]:
+    """Each accepted closure's relative pose (query in match) against the ground truth's at
+    the same two times: translation error (m) and rotation error (deg). Issue 13 calls a
+    closure wrong beyond 0.3 m or 3 degrees."""
+    from luojia_map.geometry import quat_to_matrix
+
+    if not loop or not loop.get("enabled"):
+        return []
+    ref = np.loadtxt(gt, ndmin=2)
+    rows = []
+    for c in loop.get("closures", []):
+        if not c.get("accepted") or c.get("relative_pose") is None:
+            continue
+        q, m = nearest(ref[:, 0], np.array([c["t_query"], c["t_match"]]))
+        R_m, R_q = quat_to_matrix(ref[m, 4:8]), quat_to_matrix(ref[q, 4:8])
+        t_true = R_m.T @ (ref[q, 1:4] - ref[m, 1:4])
+        est = np.asarray(c["relative_pose"], float)
+        R_err = quat_to_matrix(est[3:7]).T @ (R_m.T @ R_q)
+        angle = np.degrees(np.arccos(np.clip((np.trace(R_err) - 1) / 2, -1.0, 1.0)))
+        rows.append(
+            {
+                "t_query": c["t_query"],
+                "t_match": c["t_match"],
+                "translation_err_m": float(np.linalg.norm(est[:3] - t_true)),
+                "rotation_err_deg": float(angle),
+            }
+        )
+    return rows
 
 
 # ---------------------------------------------------------------------------------------------
@@ -458,6 +491,7 @@ def print_accuracy(result: dict[str, Any]) -> None:
             for m in peers
         ]
         print(f"{f:14s} " + " ".join(cells) + "".join(f" {x}" for x in ratios))
+    print_closures([r for r in result["luojia"] if r["method"] == "luojia"])
     cov = [(r["flight"], c) for r in result["luojia"] if r["method"] == "luojia"
            for c in r.get("coverage", [])]  # fmt: skip
     if not cov:
@@ -479,6 +513,30 @@ def print_accuracy(result: dict[str, Any]) -> None:
             f"{f:14s} {c['t_start'] - t_first[f] + 0:7.1f} {c['t_end'] - c['t_start']:6.1f} "
             f"{c['length_m']:6.1f} {c['std_m']:7.3f} {c['drift_m']:8.3f} "
             f"{abs(c['drift_m']) / max(c['std_m'], 1e-9):7.2f}  {'yes' if c['covered'] else 'NO'}"
+        )
+
+
+def print_closures(rows: list[dict[str, Any]]) -> None:
+    """With and without closures (trajectory.tum against the filter's odometry.tum), and
+    whether any accepted closure is wrong (beyond 0.3 m or 3 degrees of the ground truth)."""
+    if not any(r.get("closures") is not None for r in rows):
+        return
+    print("\nloop closure: ATE (m) with / without closures (the filter's odometry.tum)")
+    print(f"{'flight':14s} {'with':>7s} {'without':>8s} {'ratio':>6s} {'closures':>8s} "
+          f"{'wrong':>5s} {'worst m':>7s} {'worst deg':>9s} {'max corr m':>10s} "
+          f"{'graph s':>7s} {'submap MB':>9s}")  # fmt: skip
+    for r in rows:
+        errs = r.get("closure_errors") or []
+        wrong = sum(e["translation_err_m"] > 0.3 or e["rotation_err_deg"] > 3 for e in errs)
+        worst_m = max((e["translation_err_m"] for e in errs), default=None)
+        worst_deg = max((e["rotation_err_deg"] for e in errs), default=None)
+        without = r.get("ate_filter_m")
+        print(
+            f"{r['flight']:14s} {r['ate_m']:7.3f} {_fmt(without, '8.3f')} "
+            f"{_fmt(r['ate_m'] / without if without else None, '6.2f')} "
+            f"{_fmt(r.get('closures'), '8d')} {wrong:5d} {_fmt(worst_m, '7.3f')} "
+            f"{_fmt(worst_deg, '9.2f')} {_fmt(r.get('max_correction_m'), '10.2f')} "
+            f"{_fmt(r.get('optimisation_s'), '7.2f')} {_fmt(r.get('submap_mb'), '9.1f')}"
         )
 
 

@@ -58,7 +58,7 @@ def main() -> None:
                         c = json.loads((out / "report.json").read_text())["cleaning"]
                         passes.append(c["final_pass_s"])
                         store_mb, voxels_mb = c["store_mb"], c["voxels_mb"]
-            row = _figures(scene, args.duration, people, Path(tmp) / "out-True")
+            row = _figures(scene, args.duration, people, Path(tmp) / "out-True", bag)
             off, on_ = statistics.median(speed[False]), statistics.median(speed[True])
             row.update(
                 flight=f"{scene} + {people} people" if people else scene,
@@ -89,18 +89,24 @@ def main() -> None:
         )
 
 
-def _figures(scene: str, duration: float, people: int, out: Path) -> dict[str, float]:
+def _figures(scene: str, duration: float, people: int, out: Path, bag: Path) -> dict[str, float]:
+    """Issue 14's figures, every map in the truth's frame by the trajectory's alignment."""
     sc = get_scene(scene)
-    survey = read_survey(out / "survey.ply")
-    fig = ev.cloud_figures(sc, survey.xyz)
-    thinned, _ = load_cloud(out / "map.ply")
+    gt = bag.with_name(bag.name.removesuffix(".bag") + ".gt.tum")
+
+    def aligned(xyz: np.ndarray) -> np.ndarray:
+        return ev.aligned_to_truth(xyz, out / "trajectory.tum", gt)
+
+    survey = aligned(read_survey(out / "survey.ply").xyz)
+    fig = ev.cloud_figures(sc, survey)
+    thinned = aligned(load_cloud(out / "map.ply")[0])
     grid = read_bt(out / "occupancy.bt")
-    centres = grid.center_of(np.argwhere(grid.occupied))
+    centres = aligned(grid.center_of(np.argwhere(grid.occupied)))
     return {
         "survey_points": float(len(survey)),
         "survey_p95": fig["p95"],
         "survey_within": fig["within_10cm"],
-        "coverage": ev.coverage(ev.seen_surface(scene, duration, people), survey.xyz),
+        "coverage": ev.coverage(ev.seen_surface(scene, duration, people), survey),
         "map_within": ev.cloud_figures(sc, thinned)["within_10cm"],
         "grid_on_surface": ev.grid_on_surface(sc, centres, grid.resolution),
     }

@@ -10,12 +10,24 @@ ERASOR's preservation and rejection rates are taken on 0.2 m voxels.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from luojia_map.sim import SimOptions, simulate
+
+
+def aligned_to_truth(xyz: np.ndarray, trajectory: Path, ground_truth: Path) -> np.ndarray:
+    """A map's points in the truth's frame by the trajectory's SE(3) alignment (issue 14's
+    figures are "after aligning the trajectory": a 0.26 degree heading offset at the first
+    pose alone puts a corridor's far end 7 cm off)."""
+    from luojia_map.evaluation.metrics import associate, ate
+    from luojia_map.evaluation.trajectory_io import read_tum
+
+    fit = ate(*associate(read_tum(ground_truth), read_tum(trajectory), 0.01))
+    return np.asarray(xyz, float) @ fit.rotation.T + fit.translation
 
 
 def cloud_figures(scene: Any, xyz: np.ndarray) -> dict[str, float]:

@@ -62,6 +62,11 @@ VARIANTS: dict[str, str | None] = {
     "luojia-nosurvey": "[survey]\nenabled = false\n",
     "luojia-odometry": "[loop_closure]\nenabled = false\n\n[survey]\nenabled = false\n",
 }
+#: what --parts maps the longest flight with, to name the parts that cost
+PART_VARIANTS = (
+    "luojia-nooccupancy", "luojia-nooverview", "luojia-bare", "luojia-noloop", "luojia-nosurvey",
+    "luojia-odometry",
+)  # fmt: skip
 #: How often (s) the resident memory of a running child is sampled (its growth over the run).
 RSS_PERIOD_S = 0.25
 
@@ -416,7 +421,7 @@ def cost(args: argparse.Namespace) -> dict[str, Any]:
     runs: dict[str, list[dict[str, Any]]] = {f: [] for f in args.flights}
     for r in range(args.repeats):  # interleaved: load from other jobs falls on every flight
         for flight in args.flights:
-            row = map_flight(args.data, flight, "luojia", args.out, keep=False)
+            row = map_flight(args.data, flight, args.variant, args.out, keep=False)
             runs[flight].append(row)
             print(
                 f"repeat {r + 1} {flight:16s} {row['scans']:5d} scans {row['scans_per_s']:6.1f}/s"
@@ -437,15 +442,21 @@ def cost(args: argparse.Namespace) -> dict[str, Any]:
     parts: dict[str, Any] = {}
     if args.parts:
         flight = args.flights[-1]
-        for variant in ("luojia-nooccupancy", "luojia-nooverview", "luojia-bare"):
+        for variant in PART_VARIANTS:
             parts[variant] = map_flight(args.data, flight, variant, args.out, keep=False)
             print(f"{variant} {flight}: peak {parts[variant]['peak_mb']:.0f} MB", flush=True)
         parts["imports-only"] = run_child(_IMPORT_CHILD, [])
         parts["flight"] = flight
     result = {
-        "runs": runs, "kiss": kiss, "parts": parts, "repeats": args.repeats, "code": code_version()
+        "runs": runs, "kiss": kiss, "parts": parts, "repeats": args.repeats, "code": code_version(),
+        "variant": args.variant,
     }  # fmt: skip
-    _save(args.out / "cost.json", result)
+    _save(
+        args.out / f"cost-{args.variant}.json"
+        if args.variant != "luojia"
+        else args.out / "cost.json",
+        result,
+    )
     print_cost(result)
     return result
 
@@ -548,13 +559,14 @@ def _coverage_line(name: str, cs: list[dict[str, Any]]) -> None:
 
 
 def _fmt(v: float | None, spec: str) -> str:
-    width = int(spec.split(".")[0])
+    width = int(spec.split(".")[0].rstrip("dfs"))
     return f"{v:{spec}}" if v is not None else f"{'-':>{width}s}"
 
 
 def print_cost(result: dict[str, Any]) -> None:
     runs, kiss = result["runs"], result["kiss"]
-    print(f"\ncost of `luojia map`, medians of {result['repeats']} interleaved repeats")
+    print(f"\ncost of `luojia map` ({result.get('variant', 'luojia')}), medians of "
+          f"{result['repeats']} interleaved repeats")  # fmt: skip
     print(f"{'flight':16s} {'scans':>6s} {'scans/s':>8s} {'[min-max]':>13s} {'p95 ms':>7s} "
           f"{'peak MB':>8s} {'kiss MB':>8s} {'mem/kiss':>8s} {'load':>10s}")  # fmt: skip
     med = {}
@@ -587,9 +599,9 @@ def print_cost(result: dict[str, Any]) -> None:
 
 
 def report(args: argparse.Namespace) -> None:
-    for name, printer in (("accuracy.json", print_accuracy), ("cost.json", print_cost)):
-        path = args.out / name
+    for path in [args.out / "accuracy.json"] + sorted(args.out.glob("cost*.json")):
         if path.exists():
+            printer = print_accuracy if path.name == "accuracy.json" else print_cost
             printer(json.loads(path.read_text()))
 
 
@@ -611,6 +623,8 @@ def main(argv: list[str] | None = None) -> int:
     cst.add_argument("--flights", nargs="+", default=list(COST_FLIGHTS),
                      help="the first is the reference of the scans/s ratios")  # fmt: skip
     cst.add_argument("--repeats", type=int, default=3)
+    cst.add_argument("--variant", default="luojia", choices=list(VARIANTS),
+                     help="what is timed (luojia-odometry: no loops, no survey)")  # fmt: skip
     cst.add_argument("--no-kiss", action="store_true", help="skip KISS-ICP's peak memory")
     cst.add_argument("--kiss-flights", nargs="+", help="KISS-ICP on these (default: --flights)")
     cst.add_argument("--parts", action="store_true",

@@ -202,7 +202,9 @@ class OccupancyConfig:
 class SurveyConfig:
     """The survey cloud and the cleaning of every map (luojia_map/survey)."""
 
-    enabled: bool = True  # write survey.ply and clean map.ply / occupancy.bt (off: as before)
+    enabled: bool = False  # write survey.ply and clean map.ply / occupancy.bt (luojia map
+    # --survey). Off by default: its 5 cm voxels grow with the surface seen (~110 MB a minute
+    # of flight through a mine's new galleries; 1.7-2.3 GB peak on a 4-minute mine flight)
     voxel: float = 0.05  # m; survey.ply keeps the mean of each voxel's points (0: every point)
     smooth: bool = True  # move each voxel mean onto its flat neighbourhood's plane (the
     # voxel's faces cut range noise into slabs; survey/surface.py)

@@ -31,9 +31,10 @@ def test_info_on_a_map_folder_summarises_it(lab_map: Path, tmp_path: Path) -> No
     assert "free space (plan start/goal inside): x " in out
     files = next(line for line in out.splitlines() if line.startswith("files: "))
     listed = files.removeprefix("files: ").split(", ")
-    assert {"trajectory.tum", "odometry.tum", "map.ply", "survey.ply", "occupancy.bt"} <= set(
-        listed
-    ) and {"report.json", "report.html"} <= set(listed), files
+    assert {"trajectory.tum", "odometry.tum", "map.ply", "occupancy.bt"} <= set(listed) and {
+        "report.json",
+        "report.html",
+    } <= set(listed), files
     assert f"--map {lab_map} --start first-pose --goal last-pose" in out
     doc = json.loads(luojia(["info", str(lab_map), "--json"], cwd=tmp_path).stdout)
     assert doc["container"] == "luojia-map-folder" and doc["scans"] == 80
@@ -74,6 +75,22 @@ def test_map_writes_into_the_working_folder_not_beside_a_read_only_recording(
     assert proc.stdout.strip().endswith("-> flight.luojia")
     assert (work / "flight.luojia" / "report.json").is_file()
     assert tree(data) == {"flight.bag"}
+
+
+def test_the_survey_is_asked_for_with_survey(sim_bags: SimBags, tmp_path: Path) -> None:
+    """survey.ply and the cleaning only with --survey (its memory grows with the site)."""
+    bag = sim_bags("lab", 3.0)
+    (tmp_path / "c.toml").write_text(NO_OVERVIEW)
+    for extra, out in (([], "plain"), (["--survey"], "surveyed")):
+        argv = ["map", str(bag), "--config", "c.toml", "--out", out, *extra]
+        proc = luojia(argv, cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+    plain = json.loads((tmp_path / "plain" / "report.json").read_text())
+    surveyed = json.loads((tmp_path / "surveyed" / "report.json").read_text())
+    assert "cleaning" not in plain and not (tmp_path / "plain" / "survey.ply").exists()
+    assert surveyed["cleaning"]["survey_points"] > 1000
+    assert (tmp_path / "surveyed" / "survey.ply").stat().st_size > 20 * 1000
+    assert [p.name for p in (tmp_path / "surveyed").iterdir() if p.name.startswith(".")] == []
 
 
 # ------------------------------------------------------------ item 7: report.json honest

@@ -115,7 +115,6 @@ REPORT_KEYS = {
     "started_utc": str,
     "command_line": list,
     "loop_closure": dict,
-    "cleaning": dict,  # issue 14: the survey pass's removals (survey.enabled, the default)
 }
 INIT_KEYS = [
     "gravity",

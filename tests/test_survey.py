@@ -107,7 +107,7 @@ def _store(store: ScanStore, r: Any) -> None:
 def _map(bag: Path, out: Path, **survey: object) -> dict[str, object]:
     from luojia_map.pipeline import run_mapping
 
-    cfg = MapConfig().with_overrides({"survey": survey}) if survey else MapConfig()
+    cfg = MapConfig().with_overrides({"survey": {"enabled": True, **survey}})
     run_mapping(bag, out, cfg, force=True)
     return json.loads((out / "report.json").read_text())
 

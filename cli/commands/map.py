@@ -33,6 +33,7 @@ from luojia_cli.common import (
         "luojia map flight.bag --out flight.luojia --config my.toml --max-scans 3000",
         "luojia map /data/drive.mcap --imu-units g --force",
         "luojia map scans_folder --no-imu",
+        "luojia map site.bag --survey",
     ],
 )
 def map_command(
@@ -81,6 +82,16 @@ def map_command(
             "filter's trajectory.",
         ),
     ] = True,
+    survey: Annotated[
+        bool,
+        flag(
+            "survey",
+            "Also write survey.ply (the dense 5 cm cloud; or survey.enabled in the config) and "
+            "clean map.ply and occupancy.bt of "
+            "stray returns and moving people (off by default: its memory grows with the surface "
+            "seen, about 110 MB a minute in a mine).",
+        ),
+    ] = False,
 ) -> None:
     from luojia_map.config import MapConfig
     from luojia_map.pipeline import run_mapping
@@ -90,6 +101,8 @@ def map_command(
         cfg = cfg.with_overrides({"imu.units": imu_units.value})
     if not loop_closure:
         cfg = cfg.with_overrides({"loop_closure": {"enabled": False}})
+    if survey:
+        cfg = cfg.with_overrides({"survey": {"enabled": True}})
     with LiveProgress("scans") as bar:
         task = bar.add_task("mapping")
 

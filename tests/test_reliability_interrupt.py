@@ -111,7 +111,8 @@ def test_map_ctrl_c_at_any_moment_leaves_nothing_half_done(lab_bag: Path, tmp_pa
 
 def test_ctrl_c_during_start_up_exits_130_without_traceback(tmp_path: Path) -> None:
     with CliRun(["map", str(tmp_path / "none.bag"), "--out", str(tmp_path / "o")]) as run:
-        run.wait_catches(signal.SIGINT)  # python is up, the CLI's imports are running
+        run.wait_catches(signal.SIGINT)
+        run.wait_mapped("_multiarray_umath")  # the CLI runs: its imports of numpy and the rest
         run.interrupt_group(signal.SIGINT)
         code = run.finish(timeout=60)
     assert "Traceback" not in run.stderr, run.stderr[-1500:]

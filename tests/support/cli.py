@@ -128,6 +128,15 @@ class CliRun:
         """
         self.wait_until(lambda: _catches(self.proc.pid, sig), timeout, f"a handler of {sig}")
 
+    def wait_mapped(self, name: str, timeout: float = 60.0) -> None:
+        """Wait until the process has mapped a shared object whose path holds ``name``.
+
+        The CLI's own code is running once numpy's extension is mapped: ``SigCgt`` alone
+        comes too early, as Python installs its SIGINT handler before it imports ``site``,
+        and a Ctrl-C there is the interpreter's fatal error, which no program can handle.
+        """
+        self.wait_until(lambda: _maps(self.proc.pid, name), timeout, f"{name} mapped")
+
     def send(self, sig: int) -> None:
         """Send ``sig`` to the luojia process itself (like ``kill -SIG pid``)."""
         self.proc.send_signal(sig)
@@ -219,6 +228,14 @@ def _catches(pid: int, sig: int) -> bool:
         return False
     m = re.search(r"^SigCgt:\s+([0-9a-f]+)", status, re.MULTILINE)
     return bool(m) and bool(int(m.group(1), 16) >> (sig - 1) & 1)
+
+
+def _maps(pid: int, name: str) -> bool:
+    """Whether process ``pid`` has mapped a file whose path contains ``name``."""
+    try:
+        return name in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
 
 
 def run_cli(args: list[str], timeout: float = 300.0, **kw: Any) -> tuple[int, CliRun]:

@@ -108,3 +108,27 @@ def test_overview_draws_each_closure_between_its_two_visits() -> None:
     assert len(lines) == 2
     assert np.allclose(lines[1].get_xydata(), ends[1, :, :2])
     assert lines[0].get_label() == "loop closures (2)"
+
+
+def test_a_correction_of_millimetres_keeps_the_filter_map() -> None:
+    """The map and grid are cast again only when a return within range moves > 5 cm."""
+    from luojia_map.loop.outputs import point_shift
+    from luojia_map.loop.report import LoopClosureReport
+    from luojia_map.loop.stage import LoopOutcome
+
+    cfg = MapConfig()
+    odo = np.stack([make_pose(np.eye(3), np.array([k, 0.0, 0.0])) for k in range(5)])
+
+    def shift(poses: np.ndarray) -> float:
+        report = LoopClosureReport(enabled=True)
+        return point_shift(
+            LoopOutcome(np.arange(5.0), odo, poses, report, np.zeros((0, 2, 3))), cfg
+        )
+
+    nudged = odo.copy()
+    nudged[2, :3, 3] += [0.0, 0.01, 0.0]
+    assert shift(nudged) == pytest.approx(0.01)
+    turned = odo.copy()
+    turned[3, :3, :3] = rot_z(np.radians(0.2))  # 0.2 degrees: 7 cm at the 20 m submap range
+    assert shift(turned) == pytest.approx(np.radians(0.2) * 20.0, rel=1e-3)
+    assert shift(nudged) <= cfg.loop_closure.rebuild_shift < shift(turned)

@@ -15,7 +15,7 @@ import numpy as np
 from luojia_map.config import MapConfig
 from luojia_map.loop.rebuild import rebuild
 from luojia_map.loop.report import LoopClosureReport
-from luojia_map.loop.stage import LoopClosure
+from luojia_map.loop.stage import LoopClosure, LoopOutcome
 from luojia_map.types import Trajectory
 
 
@@ -50,8 +50,19 @@ def close_loops(
         poses=outcome.poses,
         segments=outcome.segments,
     )
-    if stage.spool is not None:
+    if stage.spool is not None and point_shift(outcome, cfg) > cfg.loop_closure.rebuild_shift:
         built = rebuild(stage.spool, outcome.poses, cfg, grid)
         closed.map_points, closed.map_intensity = built.points, built.intensity
         closed.occupancy = built.occupancy
     return closed
+
+
+def point_shift(outcome: LoopOutcome, cfg: MapConfig) -> float:
+    """The farthest a kept return moves from the filter's pose to the optimised one (m): the
+    translation plus the rotation's chord at ``submap_range``."""
+    a, b = outcome.odometry, outcome.poses
+    if len(a) == 0:
+        return 0.0
+    dp = np.linalg.norm(b[:, :3, 3] - a[:, :3, 3], axis=1)
+    dR = np.linalg.norm(b[:, :3, :3] - a[:, :3, :3], axis=(1, 2)) / np.sqrt(2.0)
+    return float(np.max(dp + dR * cfg.loop_closure.submap_range))

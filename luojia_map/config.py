@@ -263,7 +263,7 @@ class LoopClosureConfig:
     prune_chi2: float = 22.46  # line process: a loop edge whose χ² after optimisation
     # exceeds this (χ²₆, 99.9 %) is pruned
     rebuild_shift: float = 0.05  # m; map.ply and occupancy.bt are cast again at the optimised
-    # poses only when a return within submap_range moves more than this (half a grid cell):
+    # poses only when some scan's farthest return moves more than this (half a grid cell):
     # a closure that corrects millimetres does not cost a second pass over every scan
 
     def positive(self) -> dict[str, float]:

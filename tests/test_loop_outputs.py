@@ -111,7 +111,7 @@ def test_overview_draws_each_closure_between_its_two_visits() -> None:
 
 
 def test_a_correction_of_millimetres_keeps_the_filter_map() -> None:
-    """The map and grid are cast again only when a return within range moves > 5 cm."""
+    """The map and grid are cast again only when a scan's farthest return moves > 5 cm."""
     from luojia_map.loop.outputs import point_shift
     from luojia_map.loop.report import LoopClosureReport
     from luojia_map.loop.stage import LoopOutcome
@@ -121,14 +121,13 @@ def test_a_correction_of_millimetres_keeps_the_filter_map() -> None:
 
     def shift(poses: np.ndarray) -> float:
         report = LoopClosureReport(enabled=True)
-        return point_shift(
-            LoopOutcome(np.arange(5.0), odo, poses, report, np.zeros((0, 2, 3))), cfg
-        )
+        outcome = LoopOutcome(np.arange(5.0), odo, poses, report, np.zeros((0, 2, 3)))
+        return point_shift(outcome, np.full(5, 20.0))
 
     nudged = odo.copy()
     nudged[2, :3, 3] += [0.0, 0.01, 0.0]
     assert shift(nudged) == pytest.approx(0.01)
     turned = odo.copy()
-    turned[3, :3, :3] = rot_z(np.radians(0.2))  # 0.2 degrees: 7 cm at the 20 m submap range
+    turned[3, :3, :3] = rot_z(np.radians(0.2))  # 0.2 degrees: 7 cm at a return 20 m away
     assert shift(turned) == pytest.approx(np.radians(0.2) * 20.0, rel=1e-3)
     assert shift(nudged) <= cfg.loop_closure.rebuild_shift < shift(turned)

@@ -50,19 +50,20 @@ def close_loops(
         poses=outcome.poses,
         segments=outcome.segments,
     )
-    if stage.spool is not None and point_shift(outcome, cfg) > cfg.loop_closure.rebuild_shift:
-        built = rebuild(stage.spool, outcome.poses, cfg, grid)
+    spool = stage.spool
+    if spool is not None and point_shift(outcome, spool.reach) > cfg.loop_closure.rebuild_shift:
+        built = rebuild(spool, outcome.poses, cfg, grid)
         closed.map_points, closed.map_intensity = built.points, built.intensity
         closed.occupancy = built.occupancy
     return closed
 
 
-def point_shift(outcome: LoopOutcome, cfg: MapConfig) -> float:
+def point_shift(outcome: LoopOutcome, reach: np.ndarray | float) -> float:
     """The farthest a kept return moves from the filter's pose to the optimised one (m): the
-    translation plus the rotation's chord at ``submap_range``."""
+    translation plus the rotation's chord at the scan's ``reach`` (its farthest return)."""
     a, b = outcome.odometry, outcome.poses
     if len(a) == 0:
         return 0.0
     dp = np.linalg.norm(b[:, :3, 3] - a[:, :3, 3], axis=1)
     dR = np.linalg.norm(b[:, :3, :3] - a[:, :3, :3], axis=(1, 2)) / np.sqrt(2.0)
-    return float(np.max(dp + dR * cfg.loop_closure.submap_range))
+    return float(np.max(dp + dR * reach))

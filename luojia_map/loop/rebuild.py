@@ -30,6 +30,7 @@ class ScanSpool:
         # unnamed (O_TMPFILE where the file system has it): even a kill -9 leaves nothing
         self._file = tempfile.TemporaryFile(prefix=".luojia-scans-", dir=folder)
         self._index: list[tuple[int, int, np.ndarray]] = []  # byte offset, points, origin
+        self._reach: list[float] = []  # each scan's farthest return from the body origin
         self._offset = 0
 
     def __len__(self) -> int:
@@ -50,7 +51,13 @@ class ScanSpool:
         self._file.write(body.tobytes())
         self._file.write(inten.tobytes())
         self._index.append((self._offset, len(body), R.T @ (np.asarray(origin, float) - p)))
+        self._reach.append(float(np.sqrt(np.max(np.sum(body**2, axis=1)))) if len(body) else 0.0)
         self._offset += body.nbytes + inten.nbytes
+
+    @property
+    def reach(self) -> np.ndarray:
+        """(n,) each scan's farthest return from its body origin (m)."""
+        return np.array(self._reach, float)
 
     def scans(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """(origin, points, intensity) of every scan in the body frame, in order."""

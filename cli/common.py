@@ -209,6 +209,8 @@ def writing(path: Path) -> Iterator[None]:
     try:
         yield
     except OSError as exc:
+        if exc.filename is not None and Path(exc.filename).parent != Path(path).parent:
+            raise  # about a file elsewhere (the input), not the output or its staged copy
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 

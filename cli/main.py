@@ -6,6 +6,7 @@ messages and exit codes (2 bad input, 3 no solution, 130 interrupted), never a t
 
 from __future__ import annotations
 
+import errno
 import importlib
 import os
 import pkgutil
@@ -62,9 +63,38 @@ def _run(argv: list[str] | None) -> int:
         code = Interrupted.exit_code
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except OSError as exc:
+        if exc.errno not in _USER_PATH_ERRORS:
+            code = _click_exit_code(exc, err_console)
+        else:  # the user's path or disk (a name too long, no permission, disk full): exit 2
+            where = f"{exc.filename}: " if exc.filename is not None else ""
+            err_console.print(
+                f"[red]error:[/red] {escape(where + (exc.strerror or str(exc)))}",
+                highlight=False,
+                soft_wrap=True,
+            )
+            code = USAGE_EXIT
     except Exception as exc:
         code = _click_exit_code(exc, err_console)
     return code
+
+
+#: OSErrors that come from the paths given or the machine's disk, not from a bug in luojia
+_USER_PATH_ERRORS = frozenset(
+    {
+        errno.ENAMETOOLONG,
+        errno.ENOENT,
+        errno.ENOTDIR,
+        errno.EISDIR,
+        errno.EACCES,
+        errno.EPERM,
+        errno.EROFS,
+        errno.ENOSPC,
+        errno.EDQUOT,
+        errno.ELOOP,
+        errno.EEXIST,
+    }
+)
 
 
 def _click_exit_code(exc: Exception, err_console: Console) -> int:

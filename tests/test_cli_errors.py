@@ -223,3 +223,20 @@ def test_a_manifest_without_sequences_names_the_table(tmp_path: Path) -> None:
     proc = luojia(["eval", "s.toml"], cwd=tmp_path)
     assert proc.returncode == 2
     assert "[[sequence]]" in error_line(proc) and "no []" not in proc.stderr
+
+
+def test_a_path_too_long_for_the_file_system_is_one_line(tmp_path: Path) -> None:
+    """ENAMETOOLONG from the user's path, found by the option fuzz: exit 2, not a bug."""
+    long = "a" * 300
+    for argv in (
+        ["grid", long, "--out", "g.bt"],
+        ["info", long],
+        ["map", long],
+        ["export", long, "--to", "x.ply"],
+        ["plan", "--map", long, "--start", "0,0,0", "--goal", "1,1,1"],
+    ):
+        proc = luojia(argv, cwd=tmp_path)
+        assert proc.returncode == 2, (argv, proc.stderr)
+        line = error_line(proc)
+        assert "File name too long" in line, line
+        assert tree(tmp_path) == set(), argv

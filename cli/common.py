@@ -184,8 +184,13 @@ def check_grid_cells(map_path: Path, resolution: float, option: str = "--resolut
         )
 
 
+#: the largest coordinate a point option takes (m): far beyond any map, far below overflow
+MAX_COORDINATE_M = 1e7
+
+
 def parse_xyz(text: str, name: str) -> tuple[float, float, float]:
-    """Parse ``X,Y,Z`` into finite floats, with a one-line error naming the option."""
+    """Parse ``X,Y,Z`` into floats within ±``MAX_COORDINATE_M``, with a one-line error
+    naming the option (1e308 is finite, but no map holds it and its arithmetic overflows)."""
     from luojia_map.errors import InputError
 
     parts = text.replace(" ", "").split(",")
@@ -193,10 +198,12 @@ def parse_xyz(text: str, name: str) -> tuple[float, float, float]:
         if len(parts) != 3:
             raise ValueError
         x, y, z = (float(p) for p in parts)
-        if not all(math.isfinite(v) for v in (x, y, z)):
+        if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE_M for v in (x, y, z)):
             raise ValueError
     except ValueError:
-        raise InputError(f"{name} must be X,Y,Z (three finite numbers), got {text!r}") from None
+        raise InputError(
+            f"{name} must be X,Y,Z (three numbers within ±{MAX_COORDINATE_M:.0e} m), got {text!r}"
+        ) from None
     return x, y, z
 
 

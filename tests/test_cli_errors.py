@@ -240,3 +240,24 @@ def test_a_path_too_long_for_the_file_system_is_one_line(tmp_path: Path) -> None
         line = error_line(proc)
         assert "File name too long" in line, line
         assert tree(tmp_path) == set(), argv
+
+
+def test_a_coordinate_no_map_can_hold_is_refused_naming_the_option(
+    sim_bags: SimBags, tmp_path: Path
+) -> None:
+    """--start 1e308,0,0 is finite but overflows the grid's arithmetic (the option fuzz)."""
+    cloud = tmp_path / "m.ply"
+    proc = luojia(
+        ["map", str(sim_bags("lab", 3.0)), "--out", "m", "--no-loop-closure"], cwd=tmp_path
+    )
+    assert proc.returncode == 0, proc.stderr
+    (tmp_path / "m" / "map.ply").rename(cloud)
+    before = tree(tmp_path)
+    proc = luojia(
+        ["plan", "--map", str(cloud), "--start", "1e308,0,0", "--goal", "1,1,1", "--out", "p"],
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2
+    line = error_line(proc)
+    assert line.startswith("error: --start must be X,Y,Z") and "1e308" in line, line
+    assert tree(tmp_path) == before

@@ -9,6 +9,10 @@ fallback to choose at run time: the numpy references of the kernels live in the 
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import functools
+from collections.abc import Callable
 from types import ModuleType
 
 #: What a user without the build is told to run.
@@ -46,3 +50,26 @@ def _load(name: str) -> ModuleType:
 core = _load("luojia_map._core")
 #: The occupancy ray caster (``csrc/grid_core.cpp``).
 grid_core = _load("luojia_map._grid_core")
+
+
+def trim_heap() -> None:
+    """Give the C heap's free memory back to the system (glibc's ``malloc_trim``).
+
+    Why: the arrays of every scan are freed into glibc's heap, which keeps those pages
+    once its mmap threshold has risen past their size (it does after the first large
+    frees), so a long run's resident size counts memory nothing uses. Measured on a mine
+    flight: 190 MB resident after the exploration figures, 125 MB after a trim. A no-op
+    where the C library is not glibc.
+    """
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
+
+
+@functools.lru_cache(maxsize=1)
+def _malloc_trim() -> Callable[[int], int] | None:
+    name = ctypes.util.find_library("c")
+    try:
+        return ctypes.CDLL(name).malloc_trim if name else None
+    except (OSError, AttributeError):
+        return None

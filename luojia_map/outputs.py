@@ -56,9 +56,19 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
     return Path(path)
 
 
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically and return the path."""
-    return write_bytes_atomic(path, text.encode("utf-8"))
+def write_text_atomic(path: str | os.PathLike[str], text: str | Iterable[str]) -> Path:
+    """Write ``text`` (UTF-8; a string or its parts in order) to ``path`` atomically and
+    return the path.
+
+    Encoded a megabyte at a time: a report page is 5-13 MB of text, and encoding it whole
+    held a second copy at the run's memory peak.
+    """
+    step = 1 << 20
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        for part in [text] if isinstance(text, str) else text:
+            for at in range(0, len(part), step):
+                f.write(part[at : at + step].encode("utf-8"))
+    return Path(path)
 
 
 def write_json_atomic(path: str | os.PathLike[str], obj: Any) -> Path:

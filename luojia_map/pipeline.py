@@ -44,6 +44,7 @@ from luojia_map.map_report import (
     RunInfo,
     stage_timings,
 )
+from luojia_map.native import trim_heap
 from luojia_map.outputs import OutputDir, signals_deferred, write_json_atomic, write_text_atomic
 from luojia_map.report.scans import ScanSeries
 from luojia_map.types import ImuSample, LidarScan, Trajectory, format_tum
@@ -59,6 +60,9 @@ Progress = Callable[[int, int, dict[str, Any]], None]
 
 #: The ``imu_topic`` of a :class:`MessageStream`: its IMU samples, if any, are in the stream.
 STREAM_TOPIC = "(in the stream)"
+#: How often the mapping loop hands the C heap's free pages back (:func:`trim_heap`): every
+#: ~20 s of flight, a fraction of a millisecond a scan at most.
+TRIM_EVERY_SCANS = 200
 
 
 class GridBuilder(Protocol):
@@ -253,6 +257,8 @@ def run_odometry(
             if max_scans is not None and len(log) >= max_scans:
                 return True
             log.add(r)
+            if len(log) % TRIM_EVERY_SCANS == 0:
+                trim_heap()
             if grid_builder is not None and len(r.points_world):
                 grid_builder.insert_scan(r.origin, r.points_world)
             if on_scan is not None:
@@ -423,6 +429,7 @@ def run_mapping(
                 store, res, cfg, occupancy, od, source, _final_poses(closed)
             )
         wall = time.perf_counter() - t_start  # the whole run, reading included
+        trim_heap()
         report = MapReport(
             res.odometry,
             wall_s=wall,
@@ -713,14 +720,14 @@ def _occupancy_builder(cfg: MapConfig) -> Any:
         return None
     from luojia_map.grid import get_occupancy_builder
 
-    return get_occupancy_builder(cfg.occupancy)
+    return get_occupancy_builder(cfg.occupancy, evidence=cfg.survey.enabled)
 
 
 def _write_page(
     path: Path, res: OdometryResult, report: MapReport, cfg: MapConfig, grid: Any
 ) -> None:
     """report.html from the run in memory (the same page ``luojia report`` makes of the folder)."""
-    from luojia_map.report import MapData, map_page_html
+    from luojia_map.report import MapData, map_page_parts
 
     data = MapData(
         report=report.to_dict(),
@@ -732,7 +739,7 @@ def _write_page(
         scans=res.scans,
         source=str(path.parent),
     )
-    write_text_atomic(path, map_page_html(data))
+    write_text_atomic(path, map_page_parts(data))
 
 
 def _write_outputs(
@@ -761,6 +768,12 @@ def _write_outputs(
         ),
         "config.toml": lambda p: write_text_atomic(p, cfg.to_toml()),
     }
+    writers["report.json"] = lambda p: write_json_atomic(p, report.to_dict())
+    scans = res.scans
+    if scans is not None:
+        writers["scans.csv"] = lambda p: write_text_atomic(p, scans.to_csv())
+    # the page before matplotlib (the overview) is loaded: their peaks do not add up
+    writers["report.html"] = lambda p: _write_page(p, res, report, cfg, grid)
     if grid is not None:
         from luojia_map.grid import write_bt
 
@@ -780,13 +793,9 @@ def _write_outputs(
             carried=carried,
             closures=closures,
         )
-    writers["report.json"] = lambda p: write_json_atomic(p, report.to_dict())
-    scans = res.scans
-    if scans is not None:
-        writers["scans.csv"] = lambda p: write_text_atomic(p, scans.to_csv())
-    writers["report.html"] = lambda p: _write_page(p, res, report, cfg, grid)
     for name, write in writers.items():
         try:
+            trim_heap()  # each writer's peak on top of what is in use, not of what was
             write(od.staged(name))
         except OSError as exc:
             raise OutputError(f"cannot write {od.file(name)}: {exc.strerror or exc}") from None

@@ -151,3 +151,40 @@ def test_compiled_core_releases_the_gil() -> None:
     # Holding the GIL the whole time would leave the counter a few switch intervals (5 ms).
     assert spent > 0.02
     assert seen > 1000
+
+
+def test_parallel_insertion_is_sequential_insertion() -> None:
+    """insert_scans (casting ahead on threads, blocks allocated meanwhile) builds the grid
+    insert_scan builds one scan at a time, to the bit; without evidence counts, the same
+    log-odds."""
+    from luojia_map.sim import simulate
+
+    sim = simulate("cave", "aggressive", 1.5, 2)
+    scans = [(o, p) for o, p in sim.world_scans()]
+    assert len(scans) >= 10
+    one, many = OccupancyGrid(0.1, max_range=40.0), OccupancyGrid(0.1, max_range=40.0)
+    bare = OccupancyGrid(0.1, max_range=40.0, evidence=False)
+    for o, p in scans:
+        one.insert_scan(o, p)
+    many.insert_scans(iter(scans), threads=3)
+    bare.insert_scans(scans, threads=2)
+    for g in (many, bare):
+        assert (g.num_scans, g.num_points, g.num_updates) == (
+            one.num_scans,
+            one.num_points,
+            one.num_updates,
+        )
+        k1, l1 = one.known()
+        k2, l2 = g.known()
+        order1, order2 = np.argsort(pack_keys(k1)), np.argsort(pack_keys(k2))
+        np.testing.assert_array_equal(k1[order1], k2[order2])
+        np.testing.assert_array_equal(l1[order1], l2[order2])
+    (k1, v1, h1), (k2, v2, h2) = one.evidence(), many.evidence()
+    o1, o2 = np.argsort(pack_keys(k1)), np.argsort(pack_keys(k2))
+    np.testing.assert_array_equal(k1[o1], k2[o2])
+    np.testing.assert_array_equal(v1[o1], v2[o2])
+    np.testing.assert_array_equal(h1[o1], h2[o2])
+    assert v1.sum() > 0 and h1.sum() > 0
+    assert not bare.keeps_evidence
+    with pytest.raises(ValueError, match="evidence"):
+        bare.evidence()

@@ -8,6 +8,7 @@ updates, and :func:`get_occupancy_builder` makes one from ``MapConfig.occupancy`
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -18,8 +19,10 @@ if TYPE_CHECKING:
     from luojia_map.config import OccupancyConfig
 
 
-def get_occupancy_builder(config: OccupancyConfig) -> TimedOccupancy:
-    """The pipeline's timed grid, every setting from the config's ``occupancy`` section."""
+def get_occupancy_builder(config: OccupancyConfig, evidence: bool = True) -> TimedOccupancy:
+    """The pipeline's timed grid, every setting from the config's ``occupancy`` section;
+    ``evidence``: count the scans that saw through and hit each cell (the survey's cleaning
+    needs them; nothing else does)."""
     grid = OccupancyGrid(
         config.resolution,
         prob_hit=config.prob_hit,
@@ -27,6 +30,7 @@ def get_occupancy_builder(config: OccupancyConfig) -> TimedOccupancy:
         max_range=config.max_range,
         void_margin=config.void_margin,
         void_fraction=config.void_fraction,
+        evidence=evidence,
     )
     return TimedOccupancy(grid)
 
@@ -137,6 +141,12 @@ class TimedOccupancy:
         self.grid.insert_scan(origin_world, points_world)
         self.seconds += time.perf_counter() - w
         self.cpu_seconds += time.thread_time() - c
+
+    def insert_scans(self, scans: Iterable[tuple[np.ndarray, np.ndarray]]) -> None:
+        """Many scans at once, cast in parallel (:meth:`OccupancyGrid.insert_scans`)."""
+        w = time.perf_counter()
+        self.grid.insert_scans(scans)
+        self.seconds += time.perf_counter() - w
 
     def report(self, flight_time_s: float, processing_time_s: float) -> dict[str, Any]:
         """Exploration figures (see :func:`exploration_stats`) plus timing.

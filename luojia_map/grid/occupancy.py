@@ -44,7 +44,9 @@ cannot tell this: a walker's trail is hit a few times and missed a few, and stay
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections import deque
+from collections.abc import Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -104,6 +106,7 @@ class OccupancyGrid:
         void_margin: float = 1.0,
         void_fraction: float = 0.0,
         near_hit: int = 1,
+        evidence: bool = True,
     ) -> None:
         if not resolution > 0:
             raise ValueError("resolution must be positive")
@@ -128,8 +131,14 @@ class OccupancyGrid:
         self._bslot = np.zeros(0, np.int64)  # pool slot of each sorted block key
         self._slot_bkey = np.zeros(0, np.int64)  # block key of each slot
         self._pool = np.full((0, _BLOCK_CELLS), np.nan, np.float32)  # log-odds, NaN = unknown
-        self._void = np.zeros((0, _BLOCK_CELLS), np.uint16)  # scans that saw through a cell
-        self._hits = np.zeros((0, _BLOCK_CELLS), np.uint16)  # scans that hit it
+        # Evidence counts, for the survey's dynamic-object test only: two uint16 per cell, as
+        # much again as the log-odds (43 MB on a mine flight), so a grid without a survey
+        # keeps none.
+        self._void: np.ndarray | None = None  # scans that saw through a cell
+        self._hits: np.ndarray | None = None  # scans that hit it
+        if evidence:
+            self._void = np.zeros((0, _BLOCK_CELLS), np.uint16)
+            self._hits = np.zeros((0, _BLOCK_CELLS), np.uint16)
         self._nblocks = 0
         self.num_scans = 0
         self.num_points = 0
@@ -196,15 +205,21 @@ class OccupancyGrid:
         n_new = len(new_bkeys)
         need = self._nblocks + n_new
         if need > len(self._pool):
-            cap = max(need, 2 * len(self._pool), 64)
-            pool = np.full((cap, _BLOCK_CELLS), np.nan, np.float32)
+            # 1.5x growth: a doubling leaves up to half the pool unused at the end of a run
+            # and holds three pools' worth while it copies (the grid is most of a run's
+            # memory); the copies still cost amortised O(1) per block. The spare rows are
+            # left untouched (np.empty: no resident pages) until a block takes them.
+            cap = max(need, len(self._pool) * 3 // 2, 64)
+            pool = np.empty((cap, _BLOCK_CELLS), np.float32)
             pool[: self._nblocks] = self._pool[: self._nblocks]
             slot_bkey = np.zeros(cap, np.int64)
             slot_bkey[: self._nblocks] = self._slot_bkey[: self._nblocks]
             self._pool, self._slot_bkey = pool, slot_bkey
-            self._void = _grown(self._void, cap, self._nblocks)
-            self._hits = _grown(self._hits, cap, self._nblocks)
+            if self._void is not None and self._hits is not None:
+                self._void = _grown(self._void, cap, self._nblocks)
+                self._hits = _grown(self._hits, cap, self._nblocks)
         slots = np.arange(self._nblocks, need, dtype=np.int64)
+        self._pool[self._nblocks : need] = np.nan  # unknown
         self._slot_bkey[slots] = new_bkeys
         self._nblocks = need
         bkeys = np.concatenate([self._bkeys, new_bkeys])
@@ -240,12 +255,43 @@ class OccupancyGrid:
         Non-finite returns are dropped, and rays longer than ``max_range`` only clear free
         space up to it (in the compiled caster, without the GIL).
         """
+        self._integrate(self._cast(origin, points_world))
+
+    def insert_scans(
+        self, scans: Iterable[tuple[np.ndarray, np.ndarray]], threads: int = 2
+    ) -> None:
+        """Integrate many ``(origin, points_world)`` scans in order, as :meth:`insert_scan`
+        one by one would, with ``threads`` casting ahead at once (a grid rebuilt from a whole
+        flight's scans after loop closure is a minute of casting on one core).
+
+        A scan's cells do not depend on the grid (the caster only lists the blocks the pool
+        lacks when it ran, and :meth:`_apply` skips those allocated since), and the updates
+        are applied in the scans' order, so the grid is the same to the bit.
+        """
+        ahead: deque[Future[Any]] = deque()
+        with ThreadPoolExecutor(max(1, threads), thread_name_prefix="grid-cast") as pool:
+            try:
+                for origin, pts in scans:
+                    ahead.append(pool.submit(self._cast, origin, pts))
+                    if len(ahead) > 2 * threads:  # bounded: each holds a scan's cells
+                        self._integrate(ahead.popleft().result())
+                while ahead:
+                    self._integrate(ahead.popleft().result())
+            finally:
+                for f in ahead:
+                    f.cancel()
+
+    def _cast(self, origin: np.ndarray, points_world: np.ndarray) -> Any:
+        """The cells of one scan (compiled, without the GIL), or None when none are keyable."""
         o = np.asarray(origin, np.float64).reshape(3)
         pts = self.keyable(o, points_world)
         if pts is None:
-            return
+            return None
         cells = grid_core.cast_points(pts, o, self.max_range or 0.0, *self._cast_args())
-        if cells.num_points == 0:
+        return cells if cells.num_points else None
+
+    def _integrate(self, cells: Any) -> None:
+        if cells is None:
             return
         self.num_scans += 1
         self.num_points += cells.num_points
@@ -281,9 +327,12 @@ class OccupancyGrid:
         """Grow the pool for a cast scan (here, with the GIL), then update it (without)."""
         if not cells.in_range:
             raise self._range_error()
-        for new in (cells.missing_free, cells.missing_hit):
-            if len(new):
-                self._allocate(new)
+        new = np.union1d(cells.missing_free, cells.missing_hit)
+        if len(new) and len(self._bkeys):  # a scan cast ahead: some were allocated since
+            pos = np.minimum(np.searchsorted(self._bkeys, new), len(self._bkeys) - 1)
+            new = new[self._bkeys[pos] != new]
+        if len(new):
+            self._allocate(new)
         grid_core.apply_scan(
             cells,
             self._pool,
@@ -363,13 +412,24 @@ class OccupancyGrid:
         out[ok] = np.where(np.isnan(val), UNKNOWN, np.where(val >= 0, OCCUPIED, FREE))
         return out
 
+    @property
+    def keeps_evidence(self) -> bool:
+        """Whether the grid counts, per cell, the scans that saw through it and hit it."""
+        return self._void is not None
+
+    def _evidence_pools(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._void is None or self._hits is None:
+            raise ValueError("this occupancy grid keeps no evidence counts (evidence=False)")
+        return self._void, self._hits
+
     def evidence(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Keys (M, 3) of every known cell, with the scans that saw through it and hit it."""
         pool = self._pool[: self._nblocks]
         slot, local = np.nonzero(~np.isnan(pool))
         base = unpack_keys(self._slot_bkey[slot]) << _BB
         off = np.stack([local & (_BS - 1), (local >> _BB) & (_BS - 1), local >> 2 * _BB], axis=1)
-        return base + off, self._void[slot, local], self._hits[slot, local]
+        voids, hits = self._evidence_pools()
+        return base + off, voids[slot, local], hits[slot, local]
 
     def dynamic_cells(
         self, min_scans: int, ratio: float, guard: float, floor: float = 1.0
@@ -378,8 +438,9 @@ class OccupancyGrid:
         ``classify_cells``): seen through by at least ``min_scans`` scans and ``ratio`` times
         as many as hit them, next to no surface (a cell hit over ``guard`` times as often as
         seen through, plus ``floor``)."""
+        voids, hits = self._evidence_pools()
         flags = grid_core.classify_cells(
-            self._void, self._hits, self._bkeys, self._bslot, self._slot_bkey, self._nblocks,
+            voids, hits, self._bkeys, self._bslot, self._slot_bkey, self._nblocks,
             int(min_scans), float(ratio), float(guard), float(floor),
         )  # fmt: skip
         return CellFlags(self, flags)

@@ -90,17 +90,25 @@ def rebuild(spool: ScanSpool, poses: np.ndarray, cfg: MapConfig, grid: bool) -> 
     if grid:
         from luojia_map.grid import get_occupancy_builder
 
-        occupancy = get_occupancy_builder(cfg.occupancy)
-    for T, (origin_b, pts, inten) in zip(poses, spool.scans(), strict=True):
-        R, p = T[:3, :3], T[:3, 3]
-        origin = R @ origin_b + p
-        if len(pts):
-            ds, ds_int = voxel_downsample(
-                pts.astype(float), cfg.preprocess.scan_voxel, inten.astype(float)
-            )
-            vmap.insert(ds @ R.T + p, ds_int)
-            if occupancy is not None:
-                occupancy.insert_scan(origin, (pts @ R.T + p).astype(np.float32))
-        vmap.follow(origin)
+        occupancy = get_occupancy_builder(cfg.occupancy, evidence=cfg.survey.enabled)
+
+    def placed() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """Each scan at its new pose, into the map here and on to the grid's casters."""
+        for T, (origin_b, pts, inten) in zip(poses, spool.scans(), strict=True):
+            R, p = T[:3, :3], T[:3, 3]
+            origin = R @ origin_b + p
+            if len(pts):
+                ds, ds_int = voxel_downsample(
+                    pts.astype(float), cfg.preprocess.scan_voxel, inten.astype(float)
+                )
+                vmap.insert(ds @ R.T + p, ds_int)
+                yield origin, (pts @ R.T + p).astype(np.float32)
+            vmap.follow(origin)
+
+    if occupancy is not None:
+        occupancy.insert_scans(placed())
+    else:
+        for _ in placed():
+            pass
     points, intensity = vmap.all_points()
     return Rebuilt(points, intensity, occupancy)

@@ -7,7 +7,13 @@ plan and suite pages beside it), written atomically; nothing here prints. See
 """
 
 from luojia_map.report.map_data import MapData, load_map_data
-from luojia_map.report.map_page import MAP_PAGE, map_page_html, map_sections, write_map_page
+from luojia_map.report.map_page import (
+    MAP_PAGE,
+    map_page_html,
+    map_page_parts,
+    map_sections,
+    write_map_page,
+)
 from luojia_map.report.scans import SCANS_CSV, ScanSeries, read_scans_csv
 
 __all__ = [
@@ -17,6 +23,7 @@ __all__ = [
     "ScanSeries",
     "load_map_data",
     "map_page_html",
+    "map_page_parts",
     "map_sections",
     "read_scans_csv",
     "write_map_page",

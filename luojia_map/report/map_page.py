@@ -10,7 +10,7 @@ is one more function in :data:`SECTIONS` or one more branch of the section that 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,8 +29,8 @@ from luojia_map.report.page import (
     fmt,
     key_value_table,
     layout,
+    page_parts,
     records_table,
-    render_page,
     stacked,
 )
 from luojia_map.report.scene import (
@@ -493,12 +493,17 @@ def figure_ids(sections: Sequence[Section]) -> list[str]:
 
 def map_page_html(data: MapData) -> str:
     """The page of a map: pure, from the folder's data to one self-contained HTML text."""
+    return "".join(map_page_parts(data))
+
+
+def map_page_parts(data: MapData) -> Iterator[str]:
+    """:func:`map_page_html` a part at a time, for writing without holding the whole page."""
     name = Path(data.source).name if data.source else "luojia map"
     r = data.report
     subtitle = f"{fmt(r.get('scans'))} scans, {fmt(r.get('duration_s'), 3)} s of recording"
     if r.get("lidar_only"):
         subtitle += ", LiDAR-only"
-    return render_page(f"luojia map report: {name}", subtitle, map_sections(data))
+    return page_parts(f"luojia map report: {name}", subtitle, map_sections(data))
 
 
 def write_map_page(
@@ -517,4 +522,4 @@ def write_map_page(
         target = Path(folder) / MAP_PAGE if out is None else Path(out)
         if out is not None:
             refuse_overwrite([target], force)
-        return write_text_atomic(target, map_page_html(data))
+        return write_text_atomic(target, map_page_parts(data))

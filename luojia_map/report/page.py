@@ -15,7 +15,7 @@ import functools
 import html
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -242,15 +242,24 @@ def _section_html(sec: Section) -> str:
 
 def render_page(title: str, subtitle: str, sections: Sequence[Section]) -> str:
     """The whole page: header, a contents bar, the sections, plotly.js and the boot script."""
+    return "".join(page_parts(title, subtitle, sections))
+
+
+def page_parts(title: str, subtitle: str, sections: Sequence[Section]) -> Iterator[str]:
+    """:func:`render_page`'s text a part at a time (a section's figure data is encoded only
+    when its turn comes), so a writer never holds a mine's 10 MB page whole."""
     nav = "".join(f'<a href="#{esc(s.id)}">{esc(s.title)}</a>' for s in sections)
-    body = "".join(_section_html(s) for s in sections)
-    return (
+    yield (
         "<!DOCTYPE html>\n"
         '<html lang="en"><head><meta charset="utf-8">'
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
-        f"<title>{esc(title)}</title><style>{_CSS}</style>"
-        f"<script>{plotly_js()}</script></head>"
-        f"<body><header><h1>{esc(title)}</h1><p>{esc(subtitle)}</p></header>"
-        f"<nav>{nav}</nav><main>{body}</main>"
-        f"<script>{_BOOT}</script></body></html>\n"
+        f"<title>{esc(title)}</title><style>{_CSS}</style><script>"
     )
+    yield plotly_js()
+    yield (
+        f"</script></head><body><header><h1>{esc(title)}</h1><p>{esc(subtitle)}</p></header>"
+        f"<nav>{nav}</nav><main>"
+    )
+    for sec in sections:
+        yield _section_html(sec)
+    yield f"</main><script>{_BOOT}</script></body></html>\n"

@@ -388,9 +388,14 @@ def run_mapping(
         _loop_stage(cfg, od.path, keep_scans=store is None) as loop,
     ):
         source = _without_tagged_noise(rec, cfg)
+        # With loop closure on, the grid is cast once, at the end, from the spooled scans
+        # at their final poses (on two threads), not while mapping too: a closure moves the
+        # poses of most of a flight that returns to its start, and the grid cast while
+        # mapping was thrown away (mine-s0: 24 s of casting, twice).
+        grid_at_end = occupancy is not None and loop is not None and loop.spool is not None
         background = (
             BackgroundBuilder(occupancy, cfg.occupancy.queue_depth)
-            if occupancy is not None
+            if occupancy is not None and not grid_at_end
             else None
         )
         try:
@@ -421,7 +426,7 @@ def run_mapping(
             if res.interrupted:  # nothing to save: keep whatever the folder held before
                 raise Interrupted("interrupted before the first scan; nothing written")
             raise RecordingError(f"{input_path}: no LiDAR scan could be processed")
-        closed = _close_loops(loop, res, cfg, grid=occupancy is not None)
+        closed = _close_loops(loop, res, cfg, grid=occupancy is not None, pending=grid_at_end)
         res, occupancy = _with_closures(res, closed, occupancy)
         cleaning = None
         if store is not None:
@@ -434,7 +439,9 @@ def run_mapping(
             res.odometry,
             wall_s=wall,
             input=info,
-            exploration=_exploration(occupancy, background, res.odometry.duration_s, wall),
+            exploration=_exploration(
+                occupancy, background, res.odometry.duration_s, wall, at_end=grid_at_end
+            ),
             run=run_info,
             loop_closure=closed.report,
             cleaning=cleaning,
@@ -464,23 +471,23 @@ def _loop_stage(cfg: MapConfig, folder: Path, *, keep_scans: bool) -> Iterator[L
     from luojia_map.loop.rebuild import ScanSpool
     from luojia_map.loop.stage import LoopClosure
 
-    if not keep_scans:
-        yield LoopClosure(cfg.loop_closure, None)
-        return
-    spool = ScanSpool(folder)
+    stage = LoopClosure(cfg.loop_closure, ScanSpool(folder) if keep_scans else None)
     try:
-        yield LoopClosure(cfg.loop_closure, spool)
+        yield stage
     finally:
-        spool.close()
+        stage.close()
+        if stage.spool is not None:
+            stage.spool.close()
 
 
 def _close_loops(
-    loop: LoopClosure | None, res: OdometryResult, cfg: MapConfig, grid: bool
+    loop: LoopClosure | None, res: OdometryResult, cfg: MapConfig, grid: bool, pending: bool
 ) -> Closed:
     """The loop closure stage's outputs (a disabled report when it is off).
 
-    A Ctrl-C while it runs leaves the filter's outputs, written as usual, and the run then
-    ends as interrupted (``loop_closure.skipped``: "interrupted").
+    A Ctrl-C while it runs leaves the filter's outputs, written as usual (without
+    occupancy.bt when its grid was ``pending``, left to this stage), and the run then ends
+    as interrupted (``loop_closure.skipped``: "interrupted").
     """
     from luojia_map.loop.outputs import Closed, close_loops
     from luojia_map.loop.report import LoopClosureReport
@@ -488,7 +495,14 @@ def _close_loops(
     if loop is None:
         return Closed(LoopClosureReport(enabled=False))
     try:
-        return close_loops(loop, res.trajectory, cfg, grid=grid, interrupted=res.interrupted)
+        return close_loops(
+            loop,
+            res.trajectory,
+            cfg,
+            grid=grid,
+            interrupted=res.interrupted,
+            grid_pending=pending,
+        )
     except KeyboardInterrupt:
         return Closed(LoopClosureReport(enabled=True, skipped="interrupted"))
 
@@ -496,7 +510,10 @@ def _close_loops(
 def _with_closures(
     res: OdometryResult, closed: Closed, occupancy: Any
 ) -> tuple[OdometryResult, Any]:
-    """The run's result at the optimised poses (the filter's kept for odometry.tum)."""
+    """The run's result at the optimised poses (the filter's kept for odometry.tum), and
+    the grid the stage cast (when it did)."""
+    if closed.occupancy is not None:
+        occupancy = closed.occupancy
     if closed.trajectory is None:
         return res, occupancy
     res = dataclasses.replace(res, trajectory=closed.trajectory, filter_trajectory=res.trajectory)
@@ -508,7 +525,7 @@ def _with_closures(
             map_intensity=closed.map_intensity,
             report=dataclasses.replace(res.report, odometry=odometry),
         )
-    return res, closed.occupancy if closed.occupancy is not None else occupancy
+    return res, occupancy
 
 
 class _StoreFeed:
@@ -627,9 +644,14 @@ def _final_poses(closed: Closed) -> Poses | None:
 
 
 def _exploration(
-    occupancy: Any, background: BackgroundBuilder | None, duration: float, wall: float
+    occupancy: Any,
+    background: BackgroundBuilder | None,
+    duration: float,
+    wall: float,
+    *,
+    at_end: bool = False,
 ) -> dict[str, Any] | None:
-    """The grid's exploration figures over the run, and what its thread added to it."""
+    """The grid's exploration figures over the run, and what its casting added to it."""
     if occupancy is None:
         return None
     figures: dict[str, Any] = dict(occupancy.report(duration, wall))
@@ -637,9 +659,12 @@ def _exploration(
         # The grid's busy time as a share of the run it ran inside: at most 1 (its thread
         # overlaps the estimator, so the time over "the rest" could exceed 1).
         figures["occupancy_share_of_mapping"] = min(figures["occupancy_time_s"] / wall, 1.0)
-    if background is not None:
-        # what the grid really added: the estimator's time blocked on its thread
-        waited = background.waited_s
+    # what the grid really added: the estimator's time blocked on the grid's thread, or the
+    # whole cast when it ran after the scans (with loop closure)
+    waited = background.waited_s if background is not None else None
+    if at_end:
+        waited = figures["occupancy_time_s"]
+    if waited is not None:
         figures["occupancy_wait_s"] = waited
         figures["occupancy_added_share"] = waited / (wall - waited) if wall > waited else math.nan
     return figures

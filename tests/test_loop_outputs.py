@@ -13,7 +13,8 @@ from matplotlib.figure import Figure
 from luojia_map.config import MapConfig
 from luojia_map.figures import _draw_closures
 from luojia_map.geometry import make_pose
-from luojia_map.grid.dense import OCCUPIED
+from luojia_map.grid import read_bt
+from luojia_map.grid.dense import OCCUPIED, UNKNOWN
 from luojia_map.loop.rebuild import ScanSpool, rebuild
 from luojia_map.loop.se3 import rot_z
 from luojia_map.pipeline import run_mapping
@@ -74,6 +75,18 @@ def test_report_keys_and_no_loop_closure_keeps_the_filter_trajectory(
     assert (off / "odometry.tum").read_bytes() == (off / "trajectory.tum").read_bytes()
     # the stage only reads the filter: its odometry is the same with the closures on or off
     assert (on / "odometry.tum").read_bytes() == (off / "odometry.tum").read_bytes()
+    # with the closures on the grid is cast at the end from the spooled scans, at the final
+    # poses (here the filter's: no closure moved them): the grid cast while mapping, but for
+    # the float32 spool's rounding of a few returns onto a neighbouring cell
+    assert lc["max_correction_m"] == 0.0
+    at_end, live = read_bt(on / "occupancy.bt"), read_bt(off / "occupancy.bt")
+    assert np.array_equal(at_end.origin, live.origin) and at_end.states.shape == live.states.shape
+    known = live.states != UNKNOWN
+    assert known.sum() > 50_000
+    assert np.mean(at_end.states[known] != live.states[known]) < 1e-4
+    assert np.sum((at_end.states != UNKNOWN) != known) < 1e-4 * known.sum()
+    ex_on, ex_off = (json.loads((d / "report.json").read_text())["exploration"] for d in (on, off))
+    assert ex_on["occupied_cells"] == pytest.approx(ex_off["occupied_cells"], rel=1e-3)
 
 
 def test_map_and_grid_are_rebuilt_at_the_corrected_poses(tmp_path: Path) -> None:

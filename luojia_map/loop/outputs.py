@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from luojia_map.config import MapConfig
-from luojia_map.loop.rebuild import rebuild
+from luojia_map.loop.rebuild import cast_grid, rebuild
 from luojia_map.loop.report import LoopClosureReport
 from luojia_map.loop.stage import LoopClosure, LoopOutcome
 from luojia_map.types import Trajectory
@@ -33,28 +33,40 @@ class Closed:
 
 
 def close_loops(
-    stage: LoopClosure, filtered: Trajectory, cfg: MapConfig, *, grid: bool, interrupted: bool
+    stage: LoopClosure,
+    filtered: Trajectory,
+    cfg: MapConfig,
+    *,
+    grid: bool,
+    interrupted: bool,
+    grid_pending: bool = False,
 ) -> Closed:
     """Close the run's loops; rebuild the map (and, with ``grid``, the grid) if poses moved.
 
-    An interrupted run is left as the filter made it: the user asked for the outputs now.
+    ``grid_pending``: no grid was cast while mapping (``luojia map`` leaves it to the end
+    when loop closure is on, since closures would have it cast twice), so it is cast here
+    at the final poses whatever the graph did. An interrupted run is left as the filter
+    made it: the user asked for the outputs now.
     """
     if interrupted:
-        return Closed(LoopClosureReport(enabled=True, skipped="interrupted"))
-    outcome = stage.finish()
-    if not outcome.moved:
-        return Closed(outcome.report, segments=outcome.segments)
-    closed = Closed(
-        outcome.report,
-        trajectory=outcome.trajectory(filtered.meta),
-        poses=outcome.poses,
-        segments=outcome.segments,
-    )
-    spool = stage.spool
-    if spool is not None and point_shift(outcome, spool.reach) > cfg.loop_closure.rebuild_shift:
-        built = rebuild(spool, outcome.poses, cfg, grid)
-        closed.map_points, closed.map_intensity = built.points, built.intensity
-        closed.occupancy = built.occupancy
+        closed = Closed(LoopClosureReport(enabled=True, skipped="interrupted"))
+        final = stage.odometry_poses()
+    else:
+        outcome = stage.finish()
+        closed, final = Closed(outcome.report, segments=outcome.segments), outcome.poses
+        if outcome.moved:
+            closed.trajectory = outcome.trajectory(filtered.meta)
+            closed.poses = outcome.poses
+            spool = stage.spool
+            if spool is not None and (
+                point_shift(outcome, spool.reach) > cfg.loop_closure.rebuild_shift
+            ):
+                built = rebuild(spool, outcome.poses, cfg, grid)
+                closed.map_points, closed.map_intensity = built.points, built.intensity
+                closed.occupancy = built.occupancy
+    if grid_pending and closed.occupancy is None and stage.spool is not None:
+        # a Ctrl-C may have landed between a scan's pose and its points being kept
+        closed.occupancy = cast_grid(stage.spool, final[: len(stage.spool)], cfg)
     return closed
 
 

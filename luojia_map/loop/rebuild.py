@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -86,29 +86,51 @@ class Rebuilt:
 def rebuild(spool: ScanSpool, poses: np.ndarray, cfg: MapConfig, grid: bool) -> Rebuilt:
     """Place every spooled scan at ``poses`` (N, 4, 4) and build the map (and grid) anew."""
     vmap = get_voxel_map(cfg.map)
-    occupancy = None
-    if grid:
-        from luojia_map.grid import get_occupancy_builder
+    occupancy = _occupancy(cfg) if grid else None
 
-        occupancy = get_occupancy_builder(cfg.occupancy, evidence=cfg.survey.enabled)
+    def into_map(origin: np.ndarray, body: np.ndarray, inten: np.ndarray, T: np.ndarray) -> None:
+        if len(body):
+            ds, ds_int = voxel_downsample(
+                body.astype(float), cfg.preprocess.scan_voxel, inten.astype(float)
+            )
+            vmap.insert(ds @ T[:3, :3].T + T[:3, 3], ds_int)
+        vmap.follow(origin)
 
-    def placed() -> Iterator[tuple[np.ndarray, np.ndarray]]:
-        """Each scan at its new pose, into the map here and on to the grid's casters."""
-        for T, (origin_b, pts, inten) in zip(poses, spool.scans(), strict=True):
-            R, p = T[:3, :3], T[:3, 3]
-            origin = R @ origin_b + p
-            if len(pts):
-                ds, ds_int = voxel_downsample(
-                    pts.astype(float), cfg.preprocess.scan_voxel, inten.astype(float)
-                )
-                vmap.insert(ds @ R.T + p, ds_int)
-                yield origin, (pts @ R.T + p).astype(np.float32)
-            vmap.follow(origin)
-
+    scans = placed(spool, poses, into_map)
     if occupancy is not None:
-        occupancy.insert_scans(placed())
+        occupancy.insert_scans(scans)
     else:
-        for _ in placed():
+        for _ in scans:
             pass
     points, intensity = vmap.all_points()
     return Rebuilt(points, intensity, occupancy)
+
+
+def cast_grid(spool: ScanSpool, poses: np.ndarray, cfg: MapConfig) -> Any:
+    """Only the grid (a TimedOccupancy) of every spooled scan at ``poses`` (N, 4, 4): the
+    grid ``luojia map`` leaves to the end when loop closure is on (see pipeline)."""
+    occupancy = _occupancy(cfg)
+    occupancy.insert_scans(placed(spool, poses))
+    return occupancy
+
+
+def placed(
+    spool: ScanSpool,
+    poses: np.ndarray,
+    visit: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """(origin, world points float32) of each spooled scan with points, at ``poses``, for a
+    grid's casters; ``visit(origin, body points, intensity, pose)`` sees every scan first."""
+    for T, (origin_b, pts, inten) in zip(poses, spool.scans(), strict=True):
+        R, p = T[:3, :3], T[:3, 3]
+        origin = R @ origin_b + p
+        if visit is not None:
+            visit(origin, pts, inten, T)
+        if len(pts):
+            yield origin, (pts @ R.T + p).astype(np.float32)
+
+
+def _occupancy(cfg: MapConfig) -> Any:
+    from luojia_map.grid import get_occupancy_builder
+
+    return get_occupancy_builder(cfg.occupancy, evidence=cfg.survey.enabled)

@@ -11,6 +11,7 @@ place the gate of the next submaps is tight again.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -54,6 +55,15 @@ class LoopClosure:
         self.cfg = cfg
         self.spool = spool  # the kept scans the map is rebuilt from (None: poses only)
         self._builder = SubmapBuilder(cfg)
+        # open3d and scipy take 1.4-2.6 s to import (a 30 s lab flight maps in about as
+        # long): load them on a thread of their own while the scans are mapped. Not in the
+        # main thread: a Ctrl-C there must never land in the middle of an extension's import
+        self._preload = threading.Thread(target=_import_search, name="loop-import", daemon=True)
+        self._preload.start()
+
+    def close(self) -> None:
+        """Wait for the stage's imports (a run that ends early must not exit mid-import)."""
+        self._preload.join()
 
     def add(self, scan: StageScan) -> None:
         """One scan from the estimator (``run_odometry``'s ``on_scan``) or anything shaped so."""
@@ -61,10 +71,12 @@ class LoopClosure:
         if self.spool is not None:
             self.spool.append(scan.R, scan.p, scan.origin, scan.points_world, scan.intensity)
 
+    def odometry_poses(self) -> np.ndarray:
+        """(N, 4, 4) the filter's body pose of every scan added so far."""
+        return self._builder.track.arrays()[1]
+
     def finish(self) -> LoopOutcome:
         """Search, verify and optimise; every scan's corrected pose and the report."""
-        # open3d and scipy load here, not when the stage is made: a Ctrl-C during the scan
-        # loop must never land in the middle of an extension's import
         from luojia_map.loop.edges import odometry_edges
         from luojia_map.loop.graph import optimise, scan_poses
         from luojia_map.loop.walk import ClosureSearch, refused
@@ -103,3 +115,13 @@ class LoopClosure:
         if not accepted:
             corrected = poses.copy()
         return LoopOutcome(stamps, poses, corrected, report, segments)
+
+
+def _import_search() -> None:
+    """The modules :meth:`LoopClosure.finish` needs (an error shows there, when it imports)."""
+    try:
+        import luojia_map.loop.edges
+        import luojia_map.loop.graph
+        import luojia_map.loop.walk  # noqa: F401
+    except Exception:
+        pass

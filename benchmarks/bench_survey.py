@@ -46,7 +46,7 @@ def main() -> None:
             opts = SimOptions(emit_missing=True, stray_rate=0.001, people=people)
             simulate_to_file(scene, bag, "gentle", args.duration, 0, force=True, options=opts)
             speed: dict[bool, list[float]] = {True: [], False: []}
-            passes, store_mb, voxels_mb, loads = [], 0.0, 0.0, []
+            passes, store_mb, voxels_mb, tile_pts, loads = [], 0.0, 0.0, 0, []
             for _ in range(args.repeats):
                 for on in (False, True):
                     loads.append(os.getloadavg()[0])
@@ -58,6 +58,7 @@ def main() -> None:
                         c = json.loads((out / "report.json").read_text())["cleaning"]
                         passes.append(c["final_pass_s"])
                         store_mb, voxels_mb = c["store_mb"], c["voxels_mb"]
+                        tile_pts = c["largest_tile_points"]
             row = _figures(scene, args.duration, people, Path(tmp) / "out-True", bag)
             off, on_ = statistics.median(speed[False]), statistics.median(speed[True])
             row.update(
@@ -68,13 +69,15 @@ def main() -> None:
                 final_pass_s=statistics.median(passes),
                 store_mb_per_min=store_mb / args.duration * 60.0,
                 voxels_mb=voxels_mb,
+                largest_tile_points=tile_pts,
                 load=statistics.median(loads),
             )
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(
         "\n| flight | scans/s without | with | wall added | final pass s | store MB/min | "
-        "voxels MB | survey p95 cm | survey ≤10 cm | coverage | map ≤10 cm | grid on surface | "
+        "largest tile's voxels MB | "
+        "survey p95 cm | survey ≤10 cm | coverage | map ≤10 cm | grid on surface | "
         "load |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")

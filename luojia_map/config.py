@@ -203,15 +203,21 @@ class SurveyConfig:
     """The survey cloud and the cleaning of every map (luojia_map/survey)."""
 
     enabled: bool = False  # write survey.ply and clean map.ply / occupancy.bt (luojia map
-    # --survey). Off by default: its 5 cm voxels grow with the surface seen (~110 MB a minute
-    # of flight through a mine's new galleries; 1.7-2.3 GB peak on a 4-minute mine flight)
+    # --survey). Off by default: the scan store costs disk (~240 MB a minute of MID-360
+    # flight) and the final pass adds to the run's wall time
+    every_point_beyond: float = 3.0  # m; farther than this the survey takes every valid
+    # return, not only the estimator's preprocess.every_nth: far surfaces are sparse (the
+    # returns thin out with the range squared), near ones dense with every n-th (inf: never)
     voxel: float = 0.05  # m; survey.ply keeps the mean of each voxel's points (0: every point)
     smooth: bool = True  # move each voxel mean onto its flat neighbourhood's plane (the
     # voxel's faces cut range noise into slabs; survey/surface.py)
     flatness: float = 0.2  # ... where its 3x3x3 voxels' smallest scatter eigenvalue is under
     # this share of the middle one (a plane, not an edge or a corner)
-    confirm_voxel: float = 0.05  # m; with voxel 0, the voxel the noise test counts scans in
-    min_scans: int = 2  # noise: a voxel no other scan confirms (hit by fewer scans) is dropped
+    confirm_voxel: float = 0.1  # m; the cell the noise test counts scans in (a 5 cm voxel
+    # of a far wall one scan hit is confirmed by another scan's return a few cm away)
+    min_scans: int = 2  # noise: a return whose confirm cell fewer scans hit is dropped
+    tile: float = 3.2  # m; the final pass builds the voxels tile by tile (bounded memory);
+    # rounded up to a multiple of survey.voxel, survey.confirm_voxel and map.voxel
     max_unconfirmed: float = 0.5  # share of returns in unconfirmed voxels above which the
     # cloud is too sparse for the rules (far outdoor returns): nothing is removed, and said
     drop_tagged_noise: bool = True  # Livox tag noise bits: spatial (bits 0-1) or intensity
@@ -407,10 +413,14 @@ class MapConfig:
         if not self.imu.max_gap >= 0:
             raise ConfigError("config key 'imu.max_gap' is out of range (0 turns it off)")
         sv = self.survey
-        if not (sv.voxel >= 0 and sv.confirm_voxel > 0 and sv.min_scans >= 1 and sv.min_void >= 1):
+        if not (
+            sv.voxel >= 0 and sv.confirm_voxel > 0 and sv.min_scans >= 1 and sv.min_void >= 1
+            and 0 < sv.tile <= 1000 and sv.every_point_beyond >= 0
+        ):  # fmt: skip
             raise ConfigError(
                 "config keys 'survey.voxel' >= 0, 'survey.confirm_voxel' > 0, "
-                "'survey.min_scans' >= 1 and 'survey.min_void' >= 1"
+                "'survey.min_scans' >= 1, 'survey.min_void' >= 1, 0 < 'survey.tile' <= 1000 "
+                "and 'survey.every_point_beyond' >= 0"
             )
         limits = (sv.void_ratio, sv.surface_guard, sv.surface_floor, sv.rebuild_shift)
         if not all(v >= 0 for v in limits):

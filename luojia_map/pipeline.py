@@ -505,10 +505,9 @@ def _with_closures(
 
 
 class _StoreFeed:
-    """``on_scan`` of run_odometry: each deskewed scan into the scan store and the live
-    survey voxels (:class:`~luojia_map.survey.feed.SurveyFeed`), on a worker thread of its
-    own: the store's writes and the voxel sums overlap the estimator, and its thread never
-    waits on the GIL for them. :meth:`close` waits for the queued scans."""
+    """``on_scan`` of run_odometry: each deskewed scan into the scan store
+    (:class:`~luojia_map.survey.feed.SurveyFeed`), on a worker thread of its own: the
+    store's writes overlap the estimator. :meth:`close` waits for the queued scans."""
 
     def __init__(self, feed: Any, depth: int) -> None:
         self.feed = feed
@@ -517,7 +516,7 @@ class _StoreFeed:
 
     def add(self, r: ScanResult) -> None:
         if r.point_times is not None:
-            self._worker.put(r.stamp, r.R, r.p, r.points_world, r.point_times, r.intensity)
+            self._worker.put(r.stamp, r.R, r.p, r.points_world, r.point_times, r.intensity, r.rest)
 
     def close(self) -> None:
         self._worker.close()
@@ -576,7 +575,6 @@ def _survey_pass(
             final_poses=final_poses,
             survey_path=staged,
             tagged_points=getattr(source, "dropped", 0),
-            live=feed.feed.voxels,
         )
     except KeyboardInterrupt:
         staged.unlink(missing_ok=True)

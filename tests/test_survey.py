@@ -69,6 +69,45 @@ def test_voxel_cloud_means_first_times_and_scan_counts() -> None:
     assert vc.scans_at(np.array([[0.05, 0.05, 0.05], [3.0, 3, 3]])).tolist() == [2, 0]
 
 
+def test_two_scan_confirmation_read_off_the_voxels_is_the_confirm_cells() -> None:
+    """A 5 cm voxel's 10 cm cell hit by two scans, from the voxels alone (no second cloud),
+    is what a 10 cm cloud counts: sparse returns of several scans, some cells hit once."""
+    rng = np.random.default_rng(3)
+    fine, coarse = grid_core.VoxelCloud(0.05), grid_core.VoxelCloud(0.1)
+    pts = [rng.uniform(-1.0, 1.0, (400, 3)) for _ in range(6)]
+    scans = np.concatenate([np.full(len(p), k, np.int32) for k, p in enumerate(pts)])
+    xyz = np.concatenate(pts)
+    for cloud in (fine, coarse):
+        cloud.add_scans(xyz, np.zeros(len(xyz), np.float32), np.zeros(len(xyz)), scans)
+    expected = coarse.scans_at(fine.centres()) >= 2
+    got = fine.confirmed_by_two(0.1).astype(bool)
+    assert np.array_equal(got, expected) and 0.2 < expected.mean() < 0.8
+    assert fine.counts().sum() == len(xyz) and (fine.voxels(1)[5] >= 1).all()
+
+
+def test_every_point_survey_streams_tile_by_tile(tmp_path: Path) -> None:
+    """survey.voxel = 0: every confirmed point, written tile by tile, none twice: the same
+    points small tiles or one large tile keep."""
+    from luojia_map.survey import final_pass
+
+    cfg = MapConfig().with_overrides(
+        {"survey": {"enabled": True, "voxel": 0.0}, "occupancy": {"enabled": False}}
+    )
+    with ScanStore(tmp_path / "s") as store:
+        _corridor_store(store, 40)
+        small = final_pass(store, cfg.with_overrides({"survey": {"tile": 0.5}}))
+        whole = final_pass(store, cfg.with_overrides({"survey": {"tile": 1000.0}}))
+    assert small.report.tiles > 100 and small.report.tile_halo_m == 0
+    a, b = _sorted(small.cloud), _sorted(whole.cloud)  # type: ignore[arg-type]
+    # all but the corridor's two ends, seen by a scan or two
+    assert len(a) == len(b) == small.report.survey.after > 0.97 * store.num_points
+    assert np.array_equal(a.xyz, b.xyz) and np.array_equal(a.time, b.time)
+    assert len(np.unique(a.xyz, axis=0)) == len(a)  # no point written by two tiles
+    assert small.report.survey == whole.report.survey and len(small.map_points) == len(
+        whole.map_points
+    )
+
+
 def test_compiled_smoothing_matches_its_numpy_oracle() -> None:
     rng = np.random.default_rng(1)
     xy = rng.uniform(0, 1.0, (20000, 2))
@@ -214,35 +253,106 @@ def test_las_export_carries_gps_time_scans_and_the_crs(stray_lab: Path, tmp_path
             export_map(tmp_path / "out", out, **bad)  # type: ignore[arg-type]
 
 
-def test_live_voxels_give_the_cloud_a_second_read_of_the_store_gives(tmp_path: Path) -> None:
-    """The voxels summed while mapping, less the dynamic ones, are the store's at the same
-    poses: survey.ply and the map need no second read of the flight."""
+def _sorted(c: SurveyCloud) -> SurveyCloud:
+    order = np.lexsort((c.xyz[:, 2], c.xyz[:, 1], c.xyz[:, 0], c.time, c.scan))
+    return SurveyCloud(c.xyz[order], c.intensity[order], c.time[order], c.scan[order])
+
+
+def test_tiles_give_the_cloud_the_whole_flight_gives(tmp_path: Path) -> None:
+    """Small tiles (0.4 m: most voxels near a face, many in three tiles' halos) give the
+    cloud, the map and the cleaning of one tile holding the whole flight: the halo is wide
+    enough for the confirm cell and the smoothing, and no map voxel is split."""
     from luojia_map.grid.exploration import get_occupancy_builder
     from luojia_map.pipeline import MessageStream, run_odometry
     from luojia_map.sim import SimOptions, simulate
     from luojia_map.survey import SurveyFeed, final_pass
 
     sim = simulate("lab", "gentle", 6.0, 0, options=SimOptions(people=2, stray_rate=0.001))
-    cfg = MapConfig()
+    cfg = MapConfig().with_overrides({"survey": {"enabled": True}})
     grid = get_occupancy_builder(cfg.occupancy).grid
+    registered = []
     with ScanStore(tmp_path / "store") as store:
         feed = SurveyFeed(store, cfg)
 
         def keep(r: Any) -> None:
-            feed.add(r.stamp, r.R, r.p, r.points_world, r.point_times, r.intensity)
+            feed.add(r.stamp, r.R, r.p, r.points_world, r.point_times, r.intensity, r.rest)
             grid.insert_scan(r.origin, r.points_world)
+            registered.append(len(r.points_world))
 
         run_odometry(MessageStream.of(sim.messages(), sim.num_scans), cfg, on_scan=keep)
-        read = final_pass(store, cfg, grid=grid)
-        live = final_pass(store, cfg, grid=grid, live=feed.voxels)
-    assert read.cloud is not None and live.cloud is not None
-    assert read.report.survey.dynamic > 1000  # the walkers were there to be left out
-    assert len(live.cloud) == len(read.cloud) > 10000
-    assert np.abs(live.cloud.xyz - read.cloud.xyz).max() < 1e-9
-    assert np.array_equal(live.cloud.time, read.cloud.time)
-    assert np.array_equal(live.cloud.scan, read.cloud.scan)
-    assert live.report.survey == read.report.survey and live.report.map == read.report.map
-    assert np.array_equal(live.map_points, read.map_points)
+        # the store also keeps the returns beyond 3 m the estimator skips (every second)
+        assert 1.1 * sum(registered) < store.num_points < 2 * sum(registered)
+        whole = final_pass(store, cfg.with_overrides({"survey": {"tile": 1000.0}}), grid=grid)
+        small = final_pass(store, cfg.with_overrides({"survey": {"tile": 0.4}}), grid=grid)
+    assert whole.report.tiles <= 8 and small.report.tiles > 50  # 8: the octants at 0
+    assert small.report.tile_m == pytest.approx(0.4) and small.report.tile_halo_m > 0
+    assert whole.report.survey.dynamic > 1000  # the walkers were there to be left out
+    assert whole.report.survey.noise > 0
+    a, b = _sorted(whole.cloud), _sorted(small.cloud)  # type: ignore[arg-type]
+    assert len(a) == len(b) > 10000
+    assert np.abs(a.xyz - b.xyz).max() < 1e-9
+    assert np.array_equal(a.time, b.time) and np.array_equal(a.scan, b.scan)
+    assert whole.report.survey == small.report.survey and whole.report.map == small.report.map
+    occ_whole, occ_small = whole.report.occupancy, small.report.occupancy
+    assert occ_whole is not None and occ_small is not None  # the second cleans a cleaned grid:
+    assert occ_small.after == occ_whole.after  # the same cells are left
+    ma = whole.map_points[np.lexsort(whole.map_points.T)]
+    mb = small.map_points[np.lexsort(small.map_points.T)]
+    assert len(ma) == len(mb) and np.abs(ma - mb).max() < 1e-9
+    assert small.report.largest_tile_points < whole.report.largest_tile_points / 10
+
+
+def _corridor_store(store: ScanStore, scans: int, seed: int = 0) -> None:
+    """A sensor flying down a 2 m wide, 3 m high corridor at 1 m/s, 10 scans/s, each scan
+    6,000 returns on the walls, floor and roof within 10 m of it."""
+    rng = np.random.default_rng(seed)
+    for k in range(scans):
+        x0 = 0.1 * k
+        n = 6000
+        x = x0 + rng.uniform(-10, 10, n)
+        side = rng.integers(0, 4, n)
+        u = rng.uniform(0, 1, n)
+        y = np.where(side == 0, -1.0, np.where(side == 1, 1.0, -1.0 + 2.0 * u))
+        z = np.where(side == 2, 0.0, np.where(side == 3, 3.0, 3.0 * u))
+        pts = np.stack([x, y, z], axis=1) + rng.normal(0, 0.01, (n, 3))
+        stamp = 1.7e9 + 0.1 * k
+        times = stamp - 0.1 + np.sort(rng.uniform(0, 0.1, n))
+        store.append(
+            stamp, np.eye(3), np.array([x0, 0.0, 1.5]), pts.astype(np.float32), times,
+            rng.uniform(0, 100, n).astype(np.float32),
+        )  # fmt: skip
+
+
+def test_final_pass_memory_is_set_by_the_tile_not_the_flight(tmp_path: Path) -> None:
+    """A flight twice as long (twice the corridor, twice the points) costs the final pass
+    the same memory: the largest tile, the spill's buffer and the 0.2 m map; the voxels of
+    the whole corridor are never held (they would be 2.5 times the largest tile's)."""
+    import tracemalloc
+
+    from luojia_map.survey import final_pass
+
+    cfg = MapConfig().with_overrides({"survey": {"enabled": True}, "occupancy": {"enabled": False}})
+    peaks, reports = [], []
+    for scans in (300, 600):
+        with ScanStore(tmp_path / f"s{scans}") as store:
+            _corridor_store(store, scans)
+            tracemalloc.start()
+            out = final_pass(store, cfg, survey_path=tmp_path / f"s{scans}.ply")
+            peaks.append(tracemalloc.get_traced_memory()[1])
+            tracemalloc.stop()
+            reports.append(out.report)
+            assert out.cloud is None and len(read_survey(tmp_path / f"s{scans}.ply")) == (
+                out.report.survey_points
+            )
+    short, long = reports
+    # the corridor seen: 30 + 2 x 10 m against 60 + 2 x 10 m, 1.6 times the surface ...
+    assert long.store_points == 2 * short.store_points and long.tiles > 1.5 * short.tiles
+    assert long.survey_points > 1.5 * short.survey_points
+    assert long.voxels_mb < 1.1 * short.voxels_mb  # ... but no bigger a tile
+    assert long.largest_tile_points < 1.1 * short.largest_tile_points
+    assert peaks[1] < 1.25 * peaks[0] < 200e6  # numpy's share: buffers, a tile's records
+    whole_voxels_mb = long.survey_points * 120 / 1e6
+    assert long.voxels_mb < whole_voxels_mb / 2.5
 
 
 def test_moved_final_poses_rebuild_the_grid(stray_lab: Path, tmp_path: Path) -> None:

@@ -854,6 +854,13 @@ void smallest_eigen(double a[3][3], double lam[3], double vec[3]) {
 }
 constexpr int64_t kVoxelHalf = int64_t(1) << (kVoxelBits - 1);
 
+// One point of the final pass's tiles (survey/tiles.py's TILE_RECORD).
+struct TileRecord {
+    float x, y, z, dt, i;
+    uint32_t scan;
+};
+static_assert(sizeof(TileRecord) == 24, "survey/tiles.py's TILE_RECORD");
+
 struct VoxelSums {
     double sx, sy, sz;  // sums of the points' offsets from the voxel's corner
     double si;          // sum of intensity
@@ -877,6 +884,90 @@ public:
                      times, scan, skip);
         else
             add_rows(carray<double>(pts), inten, times, scan, skip);
+    }
+
+    // Points with a scan index each (the final pass's tiles: runs of several scans, each
+    // scan's points consecutive, so the scans per voxel are counted as in add()).
+    void add_scans(const carray<double>& pts, const carray<float>& inten,
+                   const carray<double>& times, const carray<int32_t>& scans) {
+        if (scans.size() != (pts.ndim() == 2 ? pts.shape(0) : -1))
+            throw std::invalid_argument("VoxelCloud.add_scans: one scan index per point");
+        add_rows(pts, inten, times, 0, std::nullopt, scans.data());
+    }
+
+    // The final pass's tile records (TileRecord rows: float32 offsets from `origin`, time
+    // after the scan's end, intensity, scan) with each scan's end time in `stamps`: the
+    // points rebuilt as survey/tiles.py does (float64 offset + origin), no numpy copies.
+    void add_records(const carray<uint32_t>& rows, const carray<double>& origin,
+                     const carray<double>& stamps) {
+        if (rows.ndim() != 2 || rows.shape(1) != 6 || origin.size() != 3)
+            throw std::invalid_argument("VoxelCloud.add_records: rows (M, 6), origin (3,)");
+        const int64_t m = rows.shape(0);
+        const auto* r = reinterpret_cast<const TileRecord*>(rows.data());
+        const double* o = origin.data();
+        const double* st = stamps.data();
+        carray<double> pts({static_cast<py::ssize_t>(m), py::ssize_t(3)}), times(m);
+        carray<float> inten(m);
+        std::vector<int32_t> scans(static_cast<size_t>(m));
+        double* P = pts.mutable_data();
+        double* T = times.mutable_data();
+        float* I = inten.mutable_data();
+        int32_t* S = scans.data();
+        for (int64_t i = 0; i < m; ++i) {
+            if (r[i].scan >= static_cast<uint64_t>(stamps.size()))
+                throw std::invalid_argument("VoxelCloud.add_records: scan without a stamp");
+            P[3 * i] = double(r[i].x) + o[0];
+            P[3 * i + 1] = double(r[i].y) + o[1];
+            P[3 * i + 2] = double(r[i].z) + o[2];
+            T[i] = st[r[i].scan] + double(r[i].dt);
+            I[i] = r[i].i;
+            S[i] = static_cast<int32_t>(r[i].scan);
+        }
+        add_rows(pts, inten, times, 0, std::nullopt, S);
+    }
+
+    // The noise test at `cell` (a multiple of the voxel, aligned to it) without a second
+    // cloud: 1 for each voxel whose cell at least two scans hit, centres() order. Exact from
+    // the voxels alone: a cell is hit by two scans when one of its voxels is, or when two of
+    // its voxels were each hit by one scan but not the same one.
+    py::array_t<uint8_t> confirmed_by_two(double cell) const {
+        struct Seen {
+            int32_t scan;
+            uint8_t two;
+        };
+        const double inv = 1.0 / cell;
+        FlatMap<int32_t> index(sums_.size());
+        std::vector<Seen> cells;
+        std::vector<int32_t> of(sums_.size(), -1);
+        for (size_t i = 0; i < sums_.size(); ++i) {
+            const VoxelSums& v = sums_[i];
+            if (v.excluded) continue;
+            int64_t k[3];
+            for (int a = 0; a < 3; ++a)
+                k[a] = static_cast<int64_t>(std::floor((corners_[3 * i + a] + 0.5 * voxel_) * inv));
+            bool inserted;
+            int32_t& c = index.find_or_insert(pack_voxel(k), -1, inserted);
+            if (inserted) {
+                c = static_cast<int32_t>(cells.size());
+                cells.push_back({v.last_scan, static_cast<uint8_t>(v.scans >= 2)});
+            } else if (v.scans >= 2 || v.last_scan != cells[static_cast<size_t>(c)].scan) {
+                cells[static_cast<size_t>(c)].two = 1;
+            }
+            of[i] = c;
+        }
+        py::array_t<uint8_t> out(static_cast<py::ssize_t>(sums_.size()));
+        uint8_t* o = out.mutable_data();
+        for (size_t i = 0; i < sums_.size(); ++i)
+            o[i] = of[i] >= 0 ? cells[static_cast<size_t>(of[i])].two : 0;
+        return out;
+    }
+
+    // Points per voxel, centres() order.
+    py::array_t<int32_t> counts() const {
+        py::array_t<int32_t> out(static_cast<py::ssize_t>(sums_.size()));
+        int32_t* o = out.mutable_data();
+        for (size_t i = 0; i < sums_.size(); ++i) o[i] = sums_[i].count;
+        return out;
     }
 
     // The centre of every voxel, in the order they were first hit (for the grid's flags).
@@ -903,7 +994,7 @@ private:
     template <class T>
     void add_rows(const py::array_t<T, py::array::c_style | py::array::forcecast>& pts,
                   const carray<float>& inten, const carray<double>& times, int64_t scan,
-                  const std::optional<carray<uint8_t>>& skip) {
+                  const std::optional<carray<uint8_t>>& skip, const int32_t* per_point = nullptr) {
         const int64_t n = pts.ndim() == 2 ? pts.shape(0) : -1;
         if (pts.ndim() != 2 || pts.shape(1) != 3 || inten.size() != n || times.size() != n ||
             (skip && skip->size() != n))
@@ -914,10 +1005,14 @@ private:
         const float* it = inten.data();
         const double* t = times.data();
         const uint8_t* sk = skip ? skip->data() : nullptr;
+        if (per_point)
+            for (int64_t i = 0; i < n; ++i)
+                if (per_point[i] < 0)
+                    throw std::invalid_argument("VoxelCloud: negative scan index");
         bool in_range = true;
         {
             py::gil_scoped_release release;
-            const int32_t s = static_cast<int32_t>(scan);
+            const int32_t s0 = static_cast<int32_t>(scan);
             // The voxel keys first, then the sums with the hash slots prefetched kAhead points
             // ahead (and the sums of voxels already there half as far): the table outgrows the
             // caches on a large site, and a return's look-up is otherwise a miss or two.
@@ -944,6 +1039,7 @@ private:
                 }
                 const int64_t key = keys[i];
                 if (key == kNoVoxel) continue;
+                const int32_t s = per_point ? per_point[i] : s0;
                 if (key != last_key) {  // consecutive returns of a sweep often share a voxel
                     bool inserted;
                     int32_t& idx = index_.find_or_insert(key, -1, inserted);
@@ -1139,6 +1235,146 @@ private:
     std::vector<double> corners_;  // each voxel's corner (kept apart: the sums stay hot)
 };
 
+// ------------------------------------------------------------------ survey tiles
+// The final pass's tiles (survey/tiles.py): each scan's points at their final pose, as
+// float32 offsets from `origin` (the position every tile agrees on), bucketed by the tile of
+// `edge` voxels holding their voxel, and copied into each neighbouring tile whose face lies
+// within `halo` voxels. take() hands back the buffered records grouped by tile, in key order,
+// each tile's records in the order they came (a stable counting sort), and empties the buffer.
+
+class TileBuffer {
+public:
+    TileBuffer(const carray<double>& origin, double unit, int64_t edge, int64_t halo,
+               int64_t capacity)
+        : inv_(1.0 / unit), edge_(edge), halo_(halo) {
+        if (origin.size() != 3 || !(unit > 0) || edge < 1 || halo < 0 || edge < 2 * halo + 1)
+            throw std::invalid_argument("TileBuffer: origin (3,), unit > 0, edge > 2 halo");
+        for (int a = 0; a < 3; ++a) origin_[a] = origin.data()[a];
+        // the buffer's room, kept from one take() to the next (a flush is at about this size)
+        const auto cap = static_cast<size_t>(std::max<int64_t>(capacity, 0));
+        recs_.reserve(cap);
+        keys_.reserve(cap);
+    }
+
+    void add(const carray<double>& pts, const carray<float>& dt, const carray<float>& inten,
+             int64_t scan) {
+        const int64_t n = pts.ndim() == 2 && pts.shape(1) == 3 ? pts.shape(0) : -1;
+        if (n < 0 || dt.size() != n || inten.size() != n)
+            throw std::invalid_argument("TileBuffer.add: points (N, 3), N times and intensities");
+        if (scan < 0 || scan > std::numeric_limits<int32_t>::max())
+            throw std::invalid_argument("TileBuffer.add: scan index out of range");
+        const double* p = pts.data();
+        const float* t = dt.data();
+        const float* it = inten.data();
+        bool in_range = true;
+        {
+            py::gil_scoped_release release;
+            for (int64_t i = 0; i < n; ++i) {
+                TileRecord r{0, 0, 0, t[i], it[i], static_cast<uint32_t>(scan)};
+                float* rel[3] = {&r.x, &r.y, &r.z};
+                int64_t tile[3], side[3];
+                for (int a = 0; a < 3; ++a) {
+                    *rel[a] = static_cast<float>(p[3 * i + a] - origin_[a]);
+                    const double q = std::floor((double(*rel[a]) + origin_[a]) * inv_);
+                    if (!(std::fabs(q) < double(int64_t(1) << 40))) {
+                        in_range = false;
+                        break;
+                    }
+                    const auto v = static_cast<int64_t>(q);
+                    tile[a] = floor_div(v, edge_);
+                    const int64_t at = v - tile[a] * edge_;
+                    side[a] = at < halo_ ? -1 : (at >= edge_ - halo_ ? 1 : 0);
+                }
+                if (!in_range) break;
+                for (int mask = 0; mask < 8; ++mask) {
+                    int64_t k[3];
+                    bool ok = true;
+                    for (int a = 0; a < 3; ++a) {
+                        const bool moved = (mask >> a) & 1;
+                        if (moved && side[a] == 0) ok = false;
+                        k[a] = tile[a] + (moved ? side[a] : 0);
+                    }
+                    if (!ok) continue;
+                    if (!pack_tile(k, keys_)) in_range = false;
+                    recs_.push_back(r);
+                }
+                if (!in_range) break;
+            }
+        }
+        if (!in_range) {
+            keys_.resize(recs_.size());
+            throw std::invalid_argument("a point lies beyond the survey tiles' range");
+        }
+    }
+
+    size_t size() const { return recs_.size(); }
+    size_t bytes() const { return recs_.capacity() * sizeof(TileRecord) + keys_.capacity() * 8; }
+
+    // (tile keys (T,) ascending, records per tile (T,), records (M, 6) uint32 grouped by tile)
+    py::tuple take() {
+        const size_t m = recs_.size();
+        std::vector<int64_t> tiles;
+        std::vector<int64_t> counts;
+        py::array_t<uint32_t> out({static_cast<py::ssize_t>(m), py::ssize_t(6)});
+        {
+            py::gil_scoped_release release;
+            FlatMap<int32_t> index(64);
+            std::vector<int32_t> slot(m);
+            for (size_t i = 0; i < m; ++i) {
+                bool inserted;
+                int32_t& s = index.find_or_insert(keys_[i], -1, inserted);
+                if (inserted) s = static_cast<int32_t>(tiles.size()), tiles.push_back(keys_[i]);
+                slot[i] = s;
+            }
+            std::vector<int32_t> order(tiles.size());
+            for (size_t j = 0; j < order.size(); ++j) order[j] = static_cast<int32_t>(j);
+            std::sort(order.begin(), order.end(),
+                      [&](int32_t a, int32_t b) { return tiles[a] < tiles[b]; });
+            std::vector<int64_t> rank(tiles.size()), start(tiles.size());
+            counts.assign(tiles.size(), 0);
+            for (size_t j = 0; j < order.size(); ++j)
+                rank[static_cast<size_t>(order[j])] = int64_t(j);
+            for (size_t i = 0; i < m; ++i) counts[static_cast<size_t>(rank[slot[i]])] += 1;
+            int64_t at = 0;
+            for (size_t j = 0; j < counts.size(); ++j) start[j] = at, at += counts[j];
+            auto* dst = reinterpret_cast<TileRecord*>(out.mutable_data());
+            for (size_t i = 0; i < m; ++i)
+                dst[start[static_cast<size_t>(rank[slot[i]])]++] = recs_[i];
+            std::vector<int64_t> sorted(tiles.size());
+            for (size_t j = 0; j < order.size(); ++j)
+                sorted[j] = tiles[static_cast<size_t>(order[j])];
+            tiles.swap(sorted);
+            recs_.clear();
+            keys_.clear();
+        }
+        return py::make_tuple(to_array(tiles), to_array(counts), out);
+    }
+
+private:
+    static int64_t floor_div(int64_t v, int64_t d) {
+        const int64_t q = v / d;
+        return (v % d != 0 && ((v < 0) != (d < 0))) ? q - 1 : q;
+    }
+
+    // survey/tiles.py's pack_tiles: 21 bits per axis, x highest
+    static bool pack_tile(const int64_t k[3], std::vector<int64_t>& keys) {
+        constexpr int64_t half = int64_t(1) << 20;
+        for (int a = 0; a < 3; ++a)
+            if (k[a] < -half || k[a] >= half) {
+                keys.push_back(0);
+                return false;
+            }
+        keys.push_back(((k[0] + half) << 42) | ((k[1] + half) << 21) | (k[2] + half));
+        return true;
+    }
+
+    double origin_[3];
+    double inv_;
+    int64_t edge_, halo_;
+    std::vector<int64_t> keys_;
+    std::vector<TileRecord> recs_;
+};
+
 // ------------------------------------------------------------------ scan store records
 // One scan's store records (survey/store.py's RECORD: x y z dt intensity, float32
 // little-endian) and its reach (the farthest point from `origin`), in one pass over the
@@ -1212,6 +1448,12 @@ PYBIND11_MODULE(_grid_core, m) {
         .def(py::init<double>(), py::arg("voxel"))
         .def("add", &VoxelCloud::add, py::arg("points"), py::arg("intensity"), py::arg("times"),
              py::arg("scan"), py::arg("skip") = py::none())
+        .def("add_scans", &VoxelCloud::add_scans, py::arg("points"), py::arg("intensity"),
+             py::arg("times"), py::arg("scans"))
+        .def("add_records", &VoxelCloud::add_records, py::arg("rows"), py::arg("origin"),
+             py::arg("stamps"))
+        .def("counts", &VoxelCloud::counts)
+        .def("confirmed_by_two", &VoxelCloud::confirmed_by_two, py::arg("cell"))
         .def("centres", &VoxelCloud::centres)
         .def("exclude", &VoxelCloud::exclude, py::arg("mask"))
         .def("scans_at", &VoxelCloud::scans_at, py::arg("points"))
@@ -1219,6 +1461,16 @@ PYBIND11_MODULE(_grid_core, m) {
         .def("points_below", &VoxelCloud::points_below, py::arg("min_scans"))
         .def_property_readonly("bytes", &VoxelCloud::bytes)
         .def("__len__", &VoxelCloud::size);
+    py::class_<TileBuffer>(m, "TileBuffer",
+                           "Survey points bucketed by tile, with halo copies (survey/tiles.py).")
+        .def(py::init<const carray<double>&, double, int64_t, int64_t, int64_t>(),
+             py::arg("origin"), py::arg("unit"), py::arg("edge"), py::arg("halo"),
+             py::arg("capacity") = 0)
+        .def("add", &TileBuffer::add, py::arg("points"), py::arg("dt"), py::arg("intensity"),
+             py::arg("scan"))
+        .def("take", &TileBuffer::take)
+        .def_property_readonly("bytes", &TileBuffer::bytes)
+        .def("__len__", &TileBuffer::size);
     m.def("store_records", &store_records, py::arg("points"), py::arg("times"), py::arg("stamp"),
           py::arg("intensity"), py::arg("origin"),
           "(N, 5) float32 rows x y z (time - stamp) intensity of a scan, and its farthest point "

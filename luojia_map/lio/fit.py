@@ -32,6 +32,9 @@ class PreparedScan:
     has_times: bool  # False: the scan is instantaneous, no deskew
     t0: float
     t_end: float
+    # the valid points every_nth leaves out (points, times, intensity), kept for the survey
+    # cloud (survey.every_point): deskewed with the same prediction, never registered
+    rest: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,7 @@ class Fit:
     n_res: int = 0
     score: float = 0.0  # robust inlier count of the final match: higher fits better
     timings_ms: dict[str, float] = field(default_factory=dict)
+    rest_end: np.ndarray | None = None  # PreparedScan.rest deskewed as q_end (survey only)
 
     def conditioning(self) -> Conditioning | None:
         """How well the update's planes fixed the pose (None without an update)."""
@@ -134,6 +138,13 @@ class ScanFitter:
         tm["downsample"] = (t4 - t3) * 1e3
 
         fit = Fit(x_pred, pred.P, q_end, ds, ds_int, pred.gaps, resume, timings_ms=tm)
+        if scan.rest is not None:
+            rq = scan.rest[0] @ self._R_LI.T + self._t_LI
+            fit.rest_end = (
+                undistort(rq, scan.rest[1], pred.segments, x_pred.R, x_pred.p)
+                if scan.has_times
+                else rq
+            )
         if len(self._map) == 0:
             if first:
                 x_pred.p = np.zeros(3)  # the world origin is the first pose

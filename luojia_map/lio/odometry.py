@@ -62,6 +62,9 @@ class ScanResult:
     # pose block of P; the loop closure's odometry edges are composed from it)
     pose_cov: np.ndarray = field(default_factory=lambda: np.full((6, 6), np.nan))
     point_times: np.ndarray | None = None  # (N,) each world point's time (with points_world)
+    # the valid points every_nth left out, deskewed and in the world like points_world
+    # (float32 points, times, intensity): with survey.every_point, for the survey cloud only
+    rest: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 def _add_times(total: dict[str, float], more: dict[str, float]) -> None:
@@ -76,6 +79,11 @@ class LioOdometry:
     def __init__(self, config: MapConfig, use_imu: bool = True, keep_points: bool = True) -> None:
         self.cfg = config
         self.keep_points = keep_points  # fill ScanResult.points_world (grid builders need it)
+        # ... and ScanResult.rest: the survey cloud takes every valid return, not every n-th
+        self.keep_rest = (
+            keep_points and config.survey.enabled and config.preprocess.every_nth > 1
+            and np.isfinite(config.survey.every_point_beyond)
+        )  # fmt: skip
         self.mode = Mode.LIDAR_INERTIAL if use_imu else Mode.LIDAR_ONLY
         self.init: InitResult | None = None
         self.diagnostics = Diagnostics(config)
@@ -222,6 +230,11 @@ class LioOdometry:
             timings_ms=tm,
             pose_cov=fit.P[:6, :6].copy(),
             point_times=prepared.times if self.keep_points else None,
+            rest=(
+                ((fit.rest_end @ R.T + p).astype(np.float32), *prepared.rest[1:])
+                if fit.rest_end is not None and prepared.rest is not None
+                else None
+            ),
         )
 
     def _prepare(self, scan: LidarScan) -> PreparedScan | None:
@@ -232,9 +245,18 @@ class LioOdometry:
         if scan.num_points == 0:
             diag.count("empty_scans")
             return None
+        nth = max(1, pp.every_nth)
         pts, times, inten = preprocess(
-            scan, pp.blind, pp.max_range, pp.drop_noise_tags, max(1, pp.every_nth)
+            scan, pp.blind, pp.max_range, pp.drop_noise_tags, 1 if self.keep_rest else nth
         )
+        rest = None
+        if self.keep_rest:  # every n-th to the estimator (select_points' choice), the rest
+            # farther than survey.every_point_beyond kept for the survey cloud
+            far = self.cfg.survey.every_point_beyond
+            skipped = np.einsum("ij,ij->i", pts, pts) > far * far
+            skipped[::nth] = False
+            rest = (pts[skipped], times[skipped], inten[skipped])
+            pts, times, inten = pts[::nth], times[::nth], inten[::nth]
         t_end = float(scan.t_end)
         if not np.isfinite(t_end) or t_end <= self._est.t + _MIN_ADVANCE_S:
             diag.count("scan_time_not_increasing")
@@ -243,7 +265,7 @@ class LioOdometry:
             diag.scan_interval(t_end - self._est.t)
         if len(pts) == 0:
             diag.count("empty_scans")
-        return PreparedScan(pts, times, inten, scan.has_point_times, float(scan.t0), t_end)
+        return PreparedScan(pts, times, inten, scan.has_point_times, float(scan.t0), t_end, rest)
 
     def _register(self, scan: PreparedScan, predictor: Predictor, tm: dict[str, float]) -> Fit:
         """Fit the scan bridged from the last estimate; after a stretch without data also

@@ -5,8 +5,9 @@ Columns: ``x y z`` (float32, metres, *relative to the offset stated in the heade
 float32 keeps better than 1 mm, else the floor of the cloud's minimum), ``intensity``
 (float32, the sensor's reflectivity), ``time`` (float64, seconds on the recording's clock:
 when the voxel's first point was measured) and ``scan`` (uint32: the index of the scan that
-measured it, the row of ``scans.csv``). The file is written in chunks under a temporary name
-(:class:`SurveyWriter`), so a cloud of every point of a long flight never sits in memory.
+measured it, the row of ``scans.csv``). The file is written in chunks
+(:class:`SurveyWriter`, tile by tile from the final pass), so the cloud of a long flight
+never sits in memory.
 """
 
 from __future__ import annotations
@@ -52,26 +53,38 @@ def offset_for(low: np.ndarray, high: np.ndarray) -> np.ndarray:
 
 
 class SurveyWriter:
-    """survey.ply written in chunks: the point count and offset are known before the first."""
+    """survey.ply written in chunks. The offset is known before the first; the point count
+    may not be (``count`` None: the final pass writes tile by tile): the header then leaves
+    room for any count in a padding comment and is written again, same length, on close."""
 
-    def __init__(self, path: str | os.PathLike[str], count: int, offset: np.ndarray) -> None:
+    _COUNT_WIDTH = 20  # digits a uint64 count can take
+
+    def __init__(self, path: str | os.PathLike[str], count: int | None, offset: np.ndarray) -> None:
         self.path = Path(path)
         self.offset = np.asarray(offset, float).reshape(3)
-        self.count = int(count)
+        self.count = count
         self.written = 0
         self._fh: BinaryIO = self.path.open("wb")
+        self._header_len = len(self._header(count or 0))
+        self._fh.write(self._header(count or 0))
+
+    def _header(self, count: int) -> bytes:
         ox, oy, oz = (f"{v:.17g}" for v in self.offset)
         props = "".join(f"property {line}\n" for line in _PROPERTIES.splitlines())
-        header = (
+        pad = ""
+        if self.count is None:  # the count's digits and this comment's spaces: a fixed width
+            pad = "comment" + " " * (self._COUNT_WIDTH - len(str(count)) + 1) + "\n"
+        return (
             "ply\nformat binary_little_endian 1.0\n"
             "comment written by luojia-map: survey cloud\n"
             f"comment offset {ox} {oy} {oz}\n"
             "comment x y z in metres relative to the offset; time in seconds, recording clock\n"
-            f"element vertex {self.count}\n{props}end_header\n"
-        )
-        self._fh.write(header.encode())
+            f"{pad}element vertex {count}\n{props}end_header\n"
+        ).encode()
 
     def write(self, cloud: SurveyCloud) -> None:
+        if len(cloud) == 0:
+            return
         rec = np.empty(len(cloud), _VERTEX)
         rel = cloud.xyz - self.offset
         rec["x"], rec["y"], rec["z"] = rel[:, 0], rel[:, 1], rel[:, 2]
@@ -80,16 +93,25 @@ class SurveyWriter:
         self.written += len(rec)
 
     def close(self) -> None:
+        if self.count is None:
+            header = self._header(self.written)
+            assert len(header) == self._header_len
+            self._fh.seek(0)
+            self._fh.write(header)
         self._fh.close()
-        if self.written != self.count:
+        if self.count is not None and self.written != self.count:
             raise ValueError(f"survey.ply: {self.written} points written, {self.count} declared")
+
+    def abandon(self) -> None:
+        """Close without finishing (a failure or Ctrl-C mid-way: the caller removes it)."""
+        if not self._fh.closed:
+            self._fh.close()
 
     def __enter__(self) -> SurveyWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if not self._fh.closed:
-            self._fh.close()
+        self.abandon()
 
 
 def write_survey(path: str | os.PathLike[str], cloud: SurveyCloud) -> Path:

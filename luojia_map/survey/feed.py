@@ -1,30 +1,27 @@
-"""The survey's share of mapping: each scan into the scan store and the live survey voxels.
+"""The survey's share of mapping: each deskewed scan into the scan store.
 
-While the estimator runs, every deskewed scan (world points at its odometry pose) is written
-to the :class:`~luojia_map.survey.store.ScanStore` and summed into the survey voxels
-(:class:`_grid_core.VoxelCloud`) at once, both in the compiled core. When the final poses
-are the odometry's, the final pass takes these voxels as they are (it only leaves out the
-dynamic ones), so survey.ply costs no second read of the flight; when loop closure moves
-the scans, the final pass reads the store again at the new poses.
+While the estimator runs, every deskewed scan (world points at its odometry pose, with the
+returns ``preprocess.every_nth`` kept from the estimator when ``survey.every_point``) is
+written to the :class:`~luojia_map.survey.store.ScanStore`, in the compiled core, on the
+survey's own thread. Nothing else is held: the survey voxels are built after mapping, tile
+by tile (:mod:`luojia_map.survey.final_pass`), at the final poses (no voxels summed live
+only to be summed again when loop closure moves the scans, as it does on most flights).
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from luojia_map.config import MapConfig
-from luojia_map.native import grid_core
 from luojia_map.survey.store import ScanStore
 
 
 class SurveyFeed:
-    """The scan store and the live survey voxels of one run."""
+    """The scan store of one run."""
 
     def __init__(self, store: ScanStore, config: MapConfig) -> None:
         self.store = store
-        self.voxels: Any = grid_core.VoxelCloud(survey_voxel(config))
+        self.config = config
 
     def add(
         self,
@@ -34,15 +31,13 @@ class SurveyFeed:
         points_world: np.ndarray,
         times: np.ndarray,
         intensity: np.ndarray,
+        rest: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
-        """One scan, its world points at the odometry pose (R, p) at ``stamp``."""
-        index = len(self.store)
-        self.store.append(stamp, R, p, points_world, times, intensity)
-        self.voxels.add(points_world, intensity, times, index)
-
-
-def survey_voxel(config: MapConfig) -> float:
-    """The voxel the survey sums points in: ``survey.voxel``, or with 0 (every point kept)
-    ``survey.confirm_voxel``, where the noise test counts scans."""
-    sv = config.survey
-    return sv.voxel if sv.voxel > 0 else sv.confirm_voxel
+        """One scan, its world points at the odometry pose (R, p) at ``stamp``; ``rest``:
+        the returns the estimator skipped (``ScanResult.rest``), stored with them."""
+        registered = len(points_world)
+        if rest is not None and len(rest[0]):
+            points_world = np.concatenate([np.asarray(points_world, np.float32), rest[0]])
+            times = np.concatenate([times, rest[1]])
+            intensity = np.concatenate([intensity, rest[2]])
+        self.store.append(stamp, R, p, points_world, times, intensity, registered)

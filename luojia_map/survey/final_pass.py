@@ -1,26 +1,33 @@
 """The final pass: every stored scan at its final pose becomes survey.ply, the cleaned map.ply
-and the cleaned occupancy grid.
+and the cleaned occupancy grid, tile by tile in bounded memory.
 
 :func:`final_pass` takes the :class:`~luojia_map.survey.store.ScanStore`, one pose per scan
 (``final_poses``: the odometry's by default; loop closure passes its optimised ones) and the
-configuration, and reads the store scan by scan:
+configuration:
 
 1. **the grid**: the one built during mapping (its free-space evidence came from the same
    rays), unless the final poses move some scan's points more than ``survey.rebuild_shift``
    cells from where the grid put them; then the grid is cast again from the store;
 2. **dynamic cells** from the grid's evidence (DUFOMap's rule, :meth:`OccupancyGrid.
    dynamic_cells`): a return in a cell other scans saw through is a moving object;
-3. **the survey voxels** (:class:`_grid_core.VoxelCloud`): the other returns are averaged per
-   ``survey.voxel``; a voxel fewer than ``survey.min_scans`` scans hit is noise (a stray
-   return no other scan confirms); with ``survey.smooth`` each mean is moved onto the plane
-   of its flat neighbourhood (range noise averaged across voxels: a voxel's faces cut the
-   2 cm noise into slabs, so a lone mean sits off the surface; the compiled rule is the one
-   of the test oracle ``tests/reference/surface.py``). With ``survey.voxel = 0`` every
-   point is kept: a second read of the store writes the points whose
-   ``survey.confirm_voxel`` passed the test;
-4. **map.ply**: the survey voxels merged per ``map.voxel`` (the mean of the same points);
+3. **the tiles** (:mod:`.tiles`): one read of the store places every other return at its
+   final pose and spills it to disk by the ``survey.tile`` tile holding it (with a halo into
+   its neighbours);
+4. **each tile's voxels** (:class:`_grid_core.VoxelCloud`): its returns averaged per
+   ``survey.voxel``; a voxel whose ``survey.confirm_voxel`` cell fewer than
+   ``survey.min_scans`` scans hit is noise (a stray return no other scan confirms within a
+   few cm); with ``survey.smooth`` each mean is moved onto the plane of its flat 3×3×3
+   neighbourhood (range noise averaged across voxels: a voxel's faces cut the 2 cm noise
+   into slabs, so a lone mean sits off the surface; the compiled rule is the one of the test
+   oracle ``tests/reference/surface.py``). The tile's own voxels are appended to survey.ply
+   (:class:`~luojia_map.survey.cloud.SurveyWriter`) and merged per ``map.voxel`` into the
+   map (tiles are whole map voxels: no mean is split), then the tile is forgotten. With
+   ``survey.voxel = 0`` every kept point of the tile is written;
 5. **the grid cleaned**: an occupied cell holding no survey point is cleared, to free where
    rays saw through it (a walker's trail), else to unknown (a stray return in unseen space).
+
+Memory is the largest tile's voxels plus the spill's buffer and the map (0.2 m), not the
+flight: a 1-hour flight's survey.ply is as cheap to make per minute as a 1-minute one's.
 """
 
 from __future__ import annotations
@@ -37,8 +44,9 @@ from luojia_map.config import MapConfig
 from luojia_map.grid.occupancy import KEY_OFFSET, CellFlags, OccupancyGrid, pack_keys
 from luojia_map.native import grid_core
 from luojia_map.survey.cleaning import CleaningReport, MapCleaning
-from luojia_map.survey.cloud import SurveyCloud, SurveyWriter, offset_for, write_survey
+from luojia_map.survey.cloud import SurveyCloud, SurveyWriter, offset_for
 from luojia_map.survey.store import ScanStore, StoredScan
+from luojia_map.survey.tiles import TileLayout, TileSpill
 
 
 @dataclass(frozen=True)
@@ -56,11 +64,30 @@ class Poses:
 class SurveyResult:
     """What the final pass made."""
 
-    cloud: SurveyCloud | None  # None when it was streamed to ``survey_path`` (voxel 0)
+    cloud: SurveyCloud | None  # None when it was streamed to ``survey_path``
     map_points: np.ndarray
     map_intensity: np.ndarray
     grid: OccupancyGrid | None
     report: CleaningReport
+
+
+@dataclass
+class _Totals:
+    """What the tiles add up to: counts for the report, the map, the grid's support."""
+
+    kept: int = 0  # points in the survey's kept voxels (or kept points, voxel 0)
+    noise: int = 0  # points in unconfirmed voxels
+    survey_points: int = 0  # rows of survey.ply
+    largest_voxels_b: int = 0  # bytes of the largest tile's voxels
+    largest_tile_points: int = 0  # records (halo included) of the largest tile
+    tiles: int = 0
+
+    def __post_init__(self) -> None:
+        self.map_pts: list[np.ndarray] = []
+        self.map_int: list[np.ndarray] = []
+        self.map_keys: list[np.ndarray] = []  # every map voxel a static return fell in
+        self.supported: list[np.ndarray] = []  # packed grid keys holding a survey point
+        self.cloud: list[SurveyCloud] = []  # kept in memory when there is no survey_path
 
 
 def final_pass(
@@ -71,16 +98,12 @@ def final_pass(
     final_poses: Poses | None = None,
     survey_path: str | Path | None = None,
     tagged_points: int = 0,
-    live: Any = None,
 ) -> SurveyResult:
     """Build the survey cloud, the cleaned map and the cleaned grid (see the module doc).
 
     ``grid`` is the grid cast during mapping at the store's odometry poses (None: no grid,
-    unless ``occupancy.enabled``, when one is cast here). ``survey_path`` gets survey.ply;
-    without it the cloud is returned in memory. ``live`` is the
-    :class:`~luojia_map.survey.feed.SurveyFeed`'s voxels summed while mapping: used (and
-    its dynamic voxels left out) when the final poses are the odometry's, instead of reading
-    the store again.
+    unless ``occupancy.enabled``, when one is cast here). ``survey_path`` gets survey.ply,
+    written tile by tile; without it the cloud is returned in memory (small runs, tests).
     """
     t0 = time.perf_counter()
     odo = Poses(*store.odometry_poses())
@@ -99,52 +122,43 @@ def final_pass(
         if grid is not None and sv.dynamic
         else None
     )
-    if live is not None and poses is odo and _tiles(config, grid):
-        voxels, dyn_map, dynamic_points = _without_dynamic(live, config, dynamic)
-    else:
-        voxels, dyn_map, dynamic_points = _accumulate(store, poses, config, dynamic)
+    layout = TileLayout.for_config(config, offset_for(*_extent(store, poses)))
     min_scans, skipped = sv.min_scans, None
-    unconfirmed = voxels.points_below(min_scans) / max(store.num_points - dynamic_points, 1)
+    with TileSpill(store.folder, layout) as spill:
+        dyn_map, dynamic_points = _spill(store, poses, config, dynamic, spill)
+        tot = _tiles(spill, store, config, grid, min_scans, survey_path)
+        static_points = store.num_points - dynamic_points
+        unconfirmed = tot.noise / max(static_points, 1)
+        spill_mb = spill.disk_bytes / 1e6
+        buffer_b = spill.largest_buffer
     if unconfirmed > sv.max_unconfirmed:
-        # The rules' premise fails: a surface is not hit by several scans per voxel (far,
-        # sparse returns: a road 100 m out). Removing what they flag would gut the maps.
+        # The rules' premise fails: a surface is not hit by several scans per confirm cell
+        # (far, sparse returns: a road 100 m out). Removing what they flag would gut the maps.
         skipped = (
-            f"{unconfirmed:.0%} of the returns fall in survey voxels no other scan hits (more "
-            f"than survey.max_unconfirmed = {sv.max_unconfirmed:.0%}): the cloud is too "
+            f"{unconfirmed:.0%} of the returns fall in survey voxels no other scan confirms "
+            f"(more than survey.max_unconfirmed = {sv.max_unconfirmed:.0%}): the cloud is too "
             "sparse to tell noise or moving objects from the site; nothing was removed"
         )
         min_scans, dynamic = 1, None
-        voxels, dyn_map, dynamic_points = _accumulate(store, poses, config, None)
-    noise_points = int(voxels.points_below(min_scans))
-    flat = sv.flatness if sv.smooth and sv.voxel > 0 else 0.0
-    xyz, inten, t, scan, count, _ = voxels.voxels(min_scans, flat)
-    if sv.voxel > 0:
-        whole = SurveyCloud(xyz, inten, t, scan.astype(np.int64))
-        cloud: SurveyCloud | None = whole
-        map_pts, map_int = merge_voxels(xyz, inten, count, config.map.voxel)
-        if survey_path is not None:
-            write_survey(survey_path, whole)
-        kept = int(count.sum())
-    else:
-        if survey_path is None:
-            raise ValueError("survey.voxel = 0 streams every point: give a survey_path")
-        kept = int(count.sum())
-        map_pts, map_int = _stream_points(
-            store, poses, config, dynamic, voxels, survey_path, kept, min_scans
-        )
-        cloud = None
-    points_in = store.num_points
-    static_map = _map_keys(voxels.voxels(1)[0], config)  # noise included
+        with TileSpill(store.folder, layout) as spill:
+            dyn_map, dynamic_points = _spill(store, poses, config, None, spill)
+            tot = _tiles(spill, store, config, grid, min_scans, survey_path)
+    map_pts = np.concatenate(tot.map_pts) if tot.map_pts else np.zeros((0, 3))
+    map_int = np.concatenate(tot.map_int) if tot.map_int else np.zeros(0, np.float32)
+    static_map = np.concatenate(tot.map_keys) if tot.map_keys else np.zeros(0, np.int64)
     map_before = len(np.union1d(static_map, dyn_map))
-    map_no_dynamic = len(static_map)
-    occupancy = clean_grid(grid, xyz if sv.voxel > 0 else None, dynamic, store, poses, config)
+    map_no_dynamic = len(static_map)  # tiles are whole map voxels: no key is in two tiles
+    supported = np.unique(np.concatenate(tot.supported)) if tot.supported else None
+    occupancy = clean_grid(grid, None, dynamic, store, poses, config, supported=supported)
+    cloud = _joined(tot.cloud) if survey_path is None else None
+    points_in = store.num_points
     report = CleaningReport(
         tagged_points=int(tagged_points),
         survey=MapCleaning(
             before=points_in + int(tagged_points),
-            noise=noise_points + int(tagged_points),
+            noise=tot.noise + int(tagged_points),
             dynamic=dynamic_points,
-            after=kept,
+            after=tot.kept,
             unit="points",
         ),
         map=MapCleaning(
@@ -156,38 +170,213 @@ def final_pass(
         ),
         occupancy=occupancy,
         grid_rebuilt=rebuilt,
-        survey_points=len(xyz) if sv.voxel > 0 else kept,
+        survey_points=tot.survey_points,
         store_points=points_in,
         store_mb=store.disk_bytes / 1e6,
-        voxels_mb=voxels.bytes / 1e6,
+        voxels_mb=tot.largest_voxels_b / 1e6,
         final_pass_s=time.perf_counter() - t0,
         rules=_rules(config),
         skipped=skipped,
+        tiles=tot.tiles,
+        tile_m=layout.edge_m,
+        tile_halo_m=layout.halo * layout.unit,
+        largest_tile_points=tot.largest_tile_points,
+        spill_mb=spill_mb,
+        spill_buffer_mb=buffer_b / 1e6,
     )
     return SurveyResult(cloud, map_pts, map_int, grid, report)
 
 
+def _spill(
+    store: ScanStore,
+    poses: Poses,
+    config: MapConfig,
+    dynamic: CellFlags | None,
+    spill: TileSpill,
+) -> tuple[np.ndarray, int]:
+    """Read the store once: the static returns at their final poses into the tiles; the map
+    voxels the dynamic ones fell in, and how many there were."""
+    dyn_keys: list[np.ndarray] = []
+    n_dynamic = 0
+    for s in store.scans():
+        world = s.world(poses.R[s.index], poses.p[s.index])
+        skip = _dynamic_mask(world, dynamic)
+        dt = s.dt if s.dt is not None else (s.times - s.stamp).astype(np.float32)
+        if skip.any():
+            n_dynamic += int(skip.sum())
+            dyn_keys.append(np.unique(_voxel_keys(world[skip], config.map.voxel)))
+            keep = ~skip
+            spill.add(world[keep], dt[keep], s.intensity[keep], s.index)
+        else:
+            spill.add(world, dt, s.intensity, s.index)
+    dyn = np.unique(np.concatenate(dyn_keys)) if dyn_keys else np.zeros(0, np.int64)
+    return dyn, n_dynamic
+
+
+def _tiles(
+    spill: TileSpill,
+    store: ScanStore,
+    config: MapConfig,
+    grid: OccupancyGrid | None,
+    min_scans: int,
+    survey_path: str | Path | None,
+) -> _Totals:
+    """Every tile's voxels in turn: survey.ply appended, the map, the grid's support."""
+    tot = _Totals()
+    stamps = store.stamps
+    writer = SurveyWriter(survey_path, None, spill.layout.origin) if survey_path else None
+    try:
+        for key, offsets, counts in spill.tiles():
+            tot.tiles += 1
+            tot.largest_tile_points = max(tot.largest_tile_points, int(counts.sum()))
+            for part in _tile(spill, key, offsets, counts, stamps, config, grid, min_scans, tot):
+                if writer is not None:
+                    writer.write(part)
+                else:
+                    tot.cloud.append(part)
+        if writer is not None:
+            writer.close()
+    finally:
+        if writer is not None:
+            writer.abandon()
+    return tot
+
+
+def _records(rec: np.ndarray, layout: TileLayout, stamps: np.ndarray) -> tuple[np.ndarray, ...]:
+    """World points (float64), intensity, absolute times and scans of spilled records."""
+    xyz = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float64) + layout.origin
+    scan = rec["scan"].astype(np.int32)
+    return xyz, rec["i"].copy(), stamps[scan] + rec["dt"].astype(np.float64), scan
+
+
+def _tile(
+    spill: TileSpill,
+    key: int,
+    offsets: np.ndarray,
+    counts: np.ndarray,
+    stamps: np.ndarray,
+    config: MapConfig,
+    grid: OccupancyGrid | None,
+    min_scans: int,
+    tot: _Totals,
+) -> Iterator[SurveyCloud]:
+    """One tile: its voxels (and its halo's, for the neighbourhood rules), its own kept
+    voxels (or points) out as survey rows, its map voxels and grid support into ``tot``."""
+    sv, lay = config.survey, spill.layout
+    lo, hi = lay.core_box(key)
+    voxels = grid_core.VoxelCloud(lay.unit) if sv.voxel > 0 else None
+    # two scans in an aligned confirm cell are read off the survey voxels themselves
+    by_two = voxels is not None and min_scans <= 2 and _whole(sv.confirm_voxel / lay.unit)
+    confirm = None if by_two else grid_core.VoxelCloud(sv.confirm_voxel)
+    for rec in spill.chunks(offsets, counts):
+        rows = rec.view(np.uint32).reshape(-1, 6)
+        if confirm is not None:
+            confirm.add_records(rows, lay.origin, stamps)
+        if voxels is not None:
+            voxels.add_records(rows, lay.origin, stamps)
+    if voxels is None:  # every point: a second read of the tile writes the confirmed ones
+        assert confirm is not None
+        tot.largest_voxels_b = max(tot.largest_voxels_b, confirm.bytes)
+        thin = grid_core.VoxelCloud(config.map.voxel)
+        keys: list[np.ndarray] = []
+        for rec in spill.chunks(offsets, counts):
+            xyz, inten, t, scan = _records(rec, lay, stamps)
+            core = _inside(lay.voxel_of(xyz), lo, hi)
+            ok = confirm.scans_at(xyz) >= min_scans
+            tot.noise += int((core & ~ok).sum())
+            keep = core & ok
+            keys.append(_map_keys(xyz[core], config))
+            thin.add_scans(xyz[keep], inten[keep], t[keep], scan[keep])
+            if grid is not None and keep.any():
+                tot.supported.append(np.unique(pack_keys(grid.keys_of(xyz[keep]))))
+            tot.kept += int(keep.sum())
+            tot.survey_points += int(keep.sum())
+            yield SurveyCloud(xyz[keep], inten[keep], t[keep], scan[keep].astype(np.int64))
+        tot.map_keys.append(np.unique(np.concatenate(keys)))
+        if len(thin):
+            pts, pint, *_ = thin.voxels(1)
+            tot.map_pts.append(pts)
+            tot.map_int.append(pint)
+        return
+    tot.largest_voxels_b = max(
+        tot.largest_voxels_b, voxels.bytes + (confirm.bytes if confirm is not None else 0)
+    )
+    centres = voxels.centres()
+    count = voxels.counts()
+    core = _inside(lay.voxel_of(centres), lo, hi)
+    if confirm is not None:
+        ok = confirm.scans_at(centres) >= min_scans
+    elif min_scans == 2:
+        ok = voxels.confirmed_by_two(sv.confirm_voxel).astype(bool)
+    else:
+        ok = count > 0
+    tot.noise += int(count[core & ~ok].sum())
+    tot.map_keys.append(_map_keys(centres[core], config))
+    voxels.exclude((~ok).view(np.uint8))  # unconfirmed: in no output and no neighbourhood
+    flat = sv.flatness if sv.smooth else 0.0
+    xyz, inten, t, scan, cnt, nscans = voxels.voxels(1, flat)
+    mine = core[ok]
+    xyz, inten, t, scan, cnt = xyz[mine], inten[mine], t[mine], scan[mine], cnt[mine]
+    tot.kept += int(cnt.sum())
+    tot.survey_points += len(xyz)
+    # the registration map takes the voxels other scans hit themselves: its 0.2 m means
+    # have no use for a lone far return, which a stray confirmed a few cm off would pull
+    strict = nscans[mine] >= min_scans
+    if strict.any():
+        pts, pint = merge_voxels(
+            centres[ok][mine][strict], xyz[strict], inten[strict], cnt[strict], config.map.voxel
+        )
+        tot.map_pts.append(pts)
+        tot.map_int.append(pint)
+    if len(xyz):
+        if grid is not None:
+            tot.supported.append(np.unique(pack_keys(grid.keys_of(xyz))))
+    yield SurveyCloud(xyz, inten, t, scan.astype(np.int64))
+
+
+def _whole(ratio: float) -> bool:
+    return round(ratio) >= 1 and abs(ratio - round(ratio)) < 1e-6
+
+
+def _inside(vox: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.all((vox >= lo) & (vox < hi), axis=1)
+
+
+def _joined(parts: list[SurveyCloud]) -> SurveyCloud:
+    if not parts:
+        return SurveyCloud(np.zeros((0, 3)), np.zeros(0, np.float32), np.zeros(0), np.zeros(0, int))
+    return SurveyCloud(
+        np.concatenate([c.xyz for c in parts]),
+        np.concatenate([c.intensity for c in parts]),
+        np.concatenate([c.time for c in parts]),
+        np.concatenate([c.scan for c in parts]),
+    )
+
+
 def cast_grid(store: ScanStore, poses: Poses, config: MapConfig) -> OccupancyGrid:
-    """The occupancy grid cast again from the store at ``poses``."""
+    """The occupancy grid cast again from the store at ``poses``: each scan's returns the
+    estimator registered, the rays the grid cast while mapping (not the survey's own)."""
     from luojia_map.grid.exploration import get_occupancy_builder
 
     grid = get_occupancy_builder(config.occupancy).grid
     t_LI = np.asarray(config.imu.extrinsic_t, float)
     for s in store.scans():
         R, p = poses.R[s.index], poses.p[s.index]
-        if len(s.points):
-            grid.insert_scan(R @ t_LI + p, s.world(R, p))
+        n = len(s.stored) if s.registered < 0 else s.registered
+        if n:
+            grid.insert_scan(R @ t_LI + p, s.world(R, p, n))
     return grid
 
 
 def merge_voxels(
-    xyz: np.ndarray, intensity: np.ndarray, count: np.ndarray, voxel: float
+    centres: np.ndarray, xyz: np.ndarray, intensity: np.ndarray, count: np.ndarray, voxel: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Survey voxel means merged into ``voxel``-sized ones, weighted by their point counts
-    (the mean of the same points): the thinned map."""
+    """Survey voxel means merged into the ``voxel``-sized ones holding their voxels' centres
+    (a smoothed mean may have moved across a face), weighted by their point counts (the mean
+    of the same points): the thinned map."""
     if len(xyz) == 0:
         return np.zeros((0, 3)), np.zeros(0, np.float32)
-    _, inv = np.unique(_voxel_keys(xyz, voxel), return_inverse=True)
+    _, inv = np.unique(_voxel_keys(centres, voxel), return_inverse=True)
     w = count.astype(float)
     n = np.bincount(inv, weights=w)
     pts = np.stack([np.bincount(inv, weights=w * xyz[:, a]) for a in range(3)], axis=1)
@@ -202,18 +391,19 @@ def clean_grid(
     store: ScanStore,
     poses: Poses,
     config: MapConfig,
+    *,
+    supported: np.ndarray | None = None,
 ) -> MapCleaning | None:
     """Clear the occupied cells holding no survey point: free where seen through, else
-    unknown. ``survey_xyz`` None (voxel 0): the kept points are read again from the store."""
+    unknown. The survey's points are ``survey_xyz``, or given as the packed keys of the
+    cells holding them (``supported``: the tiles' own, never the whole cloud at once)."""
     if grid is None:
         return None
     keys, lo = grid.known()
     occupied = keys[lo >= 0]
-    if survey_xyz is None:
-        survey_xyz = _kept_points(store, poses, config, dynamic)
-    supported: np.ndarray = (
-        np.unique(pack_keys(grid.keys_of(survey_xyz))) if len(survey_xyz) else np.zeros(0, np.int64)
-    )
+    if supported is None:
+        xyz = np.zeros((0, 3)) if survey_xyz is None else survey_xyz
+        supported = np.unique(pack_keys(grid.keys_of(xyz))) if len(xyz) else np.zeros(0, np.int64)
     lost = occupied[~np.isin(pack_keys(occupied), supported)]
     centres = (lost - KEY_OFFSET + 0.5) * grid.resolution
     seen = dynamic.at(centres) if dynamic is not None else np.zeros(len(lost), bool)
@@ -251,102 +441,12 @@ def _moved(store: ScanStore, a: Poses, b: Poses) -> float:
     return float(np.max(dp + dR * store.reach))
 
 
-def _accumulate(
-    store: ScanStore, poses: Poses, config: MapConfig, dynamic: CellFlags | None
-) -> tuple[Any, np.ndarray, int]:
-    """Read the store once: survey voxel sums of the static returns, the map voxels the
-    dynamic ones fell in, and how many there were."""
-    sv = config.survey
-    voxels = grid_core.VoxelCloud(sv.voxel if sv.voxel > 0 else sv.confirm_voxel)
-    dyn_keys: list[np.ndarray] = []
-    n_dynamic = 0
-    for s in store.scans():
-        world = s.world(poses.R[s.index], poses.p[s.index])
-        skip = _dynamic_mask(world, dynamic)
-        if skip.any():
-            n_dynamic += int(skip.sum())
-            dyn_keys.append(np.unique(_voxel_keys(world[skip], config.map.voxel)))
-        voxels.add(world, s.intensity, s.times, s.index, skip.view(np.uint8))
-    dyn = np.unique(np.concatenate(dyn_keys)) if dyn_keys else np.zeros(0, np.int64)
-    return voxels, dyn, n_dynamic
-
-
-def _without_dynamic(
-    voxels: Any, config: MapConfig, dynamic: CellFlags | None
-) -> tuple[Any, np.ndarray, int]:
-    """The live survey voxels less the dynamic ones (what :func:`_accumulate` gives from the
-    store, when each survey voxel lies in one grid cell): the map voxels they fell in and how
-    many points they held."""
-    if dynamic is None:
-        return voxels, np.zeros(0, np.int64), 0
-    centres = voxels.centres()
-    mask = dynamic.at(centres)
-    n_dynamic = int(voxels.exclude(mask.view(np.uint8)))
-    return voxels, _map_keys(centres[mask], config), n_dynamic
-
-
-def _tiles(config: MapConfig, grid: OccupancyGrid | None) -> bool:
-    """Whether the survey voxels tile the grid's cells and the map's voxels (each survey voxel
-    inside one of each), so a voxel is dynamic or not as a whole."""
-    from luojia_map.survey.feed import survey_voxel
-
-    v = survey_voxel(config)
-    sizes = [config.map.voxel] + ([grid.resolution] if grid is not None else [])
-    return all(s / v >= 1 and abs(s / v - round(s / v)) < 1e-9 for s in sizes)
-
-
 def _same(a: Poses, b: Poses) -> bool:
     return bool(np.array_equal(a.R, b.R) and np.array_equal(a.p, b.p))
 
 
 def _dynamic_mask(world: np.ndarray, dynamic: CellFlags | None) -> np.ndarray:
     return dynamic.at(world) if dynamic is not None else np.zeros(len(world), bool)
-
-
-def _kept(world: np.ndarray, dynamic: CellFlags | None, voxels: Any, n: int) -> np.ndarray:
-    """The returns neither dynamic nor in a voxel too few scans confirm."""
-    return ~_dynamic_mask(world, dynamic) & (voxels.scans_at(world) >= n)
-
-
-def _stream_points(
-    store: ScanStore,
-    poses: Poses,
-    config: MapConfig,
-    dynamic: CellFlags | None,
-    voxels: Any,
-    path: str | Path,
-    count: int,
-    n: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """survey.voxel = 0: every kept point (in a voxel ``n`` scans hit) written in scan order;
-    the thinned map of them."""
-    thin = grid_core.VoxelCloud(config.map.voxel)
-    with SurveyWriter(path, count, offset_for(*_extent(store, poses))) as out:
-        for s in store.scans():
-            world = s.world(poses.R[s.index], poses.p[s.index])
-            keep = _kept(world, dynamic, voxels, n)
-            out.write(
-                SurveyCloud(
-                    world[keep], s.intensity[keep], s.times[keep], np.full(keep.sum(), s.index)
-                )
-            )
-            thin.add(world, s.intensity, s.times, s.index, (~keep).view(np.uint8))
-        out.close()
-    pts, inten, *_ = thin.voxels(1)
-    return pts, inten
-
-
-def _kept_points(
-    store: ScanStore, poses: Poses, config: MapConfig, dynamic: CellFlags | None
-) -> np.ndarray:
-    """One representative per confirm voxel of the kept points (for the grid's support)."""
-    sv = config.survey
-    voxels = grid_core.VoxelCloud(sv.confirm_voxel)
-    for s in store.scans():
-        world = s.world(poses.R[s.index], poses.p[s.index])
-        skip = _dynamic_mask(world, dynamic).view(np.uint8)
-        voxels.add(world, s.intensity, s.times, s.index, skip)
-    return voxels.voxels(sv.min_scans)[0]
 
 
 def _extent(store: ScanStore, poses: Poses) -> tuple[np.ndarray, np.ndarray]:
@@ -371,7 +471,8 @@ def _rules(config: MapConfig) -> dict[str, Any]:
     return {
         "survey_voxel_m": sv.voxel,
         "noise_min_scans": sv.min_scans,
-        "noise_voxel_m": sv.voxel if sv.voxel > 0 else sv.confirm_voxel,
+        "noise_confirm_cell_m": sv.confirm_voxel,
+        "every_point_beyond_m": sv.every_point_beyond,
         "dynamic": sv.dynamic,
         "dynamic_min_void_scans": sv.min_void,
         "dynamic_void_ratio": sv.void_ratio,
@@ -390,13 +491,18 @@ def point_labels(
     store: ScanStore, config: MapConfig, grid: OccupancyGrid, final_poses: Poses | None = None
 ) -> Iterator[tuple[StoredScan, np.ndarray, np.ndarray]]:
     """Each stored scan with its world points and what the final pass does with each one
-    (KEPT, NOISE or DYNAMIC), for checking the cleaning against ground truth."""
+    (KEPT, NOISE or DYNAMIC), for checking the cleaning against ground truth (the confirm
+    cells of the whole flight in memory: short test flights only)."""
     poses = Poses(*store.odometry_poses()) if final_poses is None else final_poses
     sv = config.survey
     dynamic = grid.dynamic_cells(sv.min_void, sv.void_ratio, sv.surface_guard, sv.surface_floor)
-    voxels, _, _ = _accumulate(store, poses, config, dynamic)
+    confirm = grid_core.VoxelCloud(sv.confirm_voxel)
     for s in store.scans():
         world = s.world(poses.R[s.index], poses.p[s.index])
-        labels = np.where(voxels.scans_at(world) >= sv.min_scans, KEPT, NOISE)
+        skip = _dynamic_mask(world, dynamic).view(np.uint8)
+        confirm.add(world, s.intensity, s.times, s.index, skip)
+    for s in store.scans():
+        world = s.world(poses.R[s.index], poses.p[s.index])
+        labels = np.where(confirm.scans_at(world) >= sv.min_scans, KEPT, NOISE)
         labels[_dynamic_mask(world, dynamic)] = DYNAMIC
         yield s, world, labels

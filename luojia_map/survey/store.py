@@ -8,8 +8,9 @@ with the scan's index, end time and odometry pose kept in a small index. The fin
 *final* poses, which loop closure may have changed: a scan's points are moved by its final
 pose times the inverse of its odometry pose, so nothing about its place is frozen into the
 store. Memory stays flat (a scan is written and forgotten; the index holds about 0.1 MB per
-minute); the disk holds 20 bytes per point, 2 MB/s of MID-360 flight at the default
-``preprocess.every_nth = 2`` (about 120 MB per minute). The store is an unnamed file in
+minute); the disk holds 20 bytes per point, 4 MB/s of MID-360 flight with every valid return
+(``survey.every_point``; about 240 MB per minute, half with the estimator's
+``preprocess.every_nth = 2`` only). The store is an unnamed file in
 the output folder (``O_TMPFILE``): it is gone when the run ends, however it ends (a kill -9
 included).
 """
@@ -41,19 +42,22 @@ class StoredScan:
     p_odo: np.ndarray
     times: np.ndarray  # (N,) float64 absolute point times (recording clock)
     intensity: np.ndarray  # (N,) float32
+    dt: np.ndarray | None = None  # (N,) float32 the stored times after ``stamp``
+    registered: int = -1  # the first this many points are the estimator's (-1: all)
 
     @property
     def points(self) -> np.ndarray:
         """(N, 3) float64, the IMU body frame at ``stamp``."""
         return (self.stored.astype(np.float64) - self.p_odo) @ self.R_odo
 
-    def world(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """The points in the world at body pose (R, p); at the odometry pose, the stored
-        values themselves (what the live survey voxels saw)."""
+    def world(self, R: np.ndarray, p: np.ndarray, n: int | None = None) -> np.ndarray:
+        """The (first ``n``) points in the world at body pose (R, p); at the odometry pose,
+        the stored values themselves (what the grid saw while mapping)."""
         R, p = np.asarray(R, float), np.asarray(p, float)
+        stored = self.stored if n is None else self.stored[:n]
         if np.array_equal(R, self.R_odo) and np.array_equal(p, self.p_odo):
-            return self.stored.astype(np.float64)
-        return self.points @ R.T + p
+            return stored.astype(np.float64)
+        return ((stored.astype(np.float64) - self.p_odo) @ self.R_odo) @ R.T + p
 
 
 class ScanStore:
@@ -67,6 +71,7 @@ class ScanStore:
         self._R: list[np.ndarray] = []
         self._p: list[np.ndarray] = []
         self._counts: list[int] = []
+        self._registered: list[int] = []
         self._reach: list[float] = []  # each scan's farthest point from the body origin
 
     def __len__(self) -> int:
@@ -80,8 +85,11 @@ class ScanStore:
         points_world: np.ndarray,
         times: np.ndarray,
         intensity: np.ndarray,
+        registered: int | None = None,
     ) -> None:
-        """Store one scan given in the world at its odometry pose (R, p) at ``stamp``."""
+        """Store one scan given in the world at its odometry pose (R, p) at ``stamp``; the
+        first ``registered`` points (None: all) are the estimator's, the rest only the
+        survey's (the grid is cast again from the estimator's alone, as while mapping)."""
         p = np.asarray(p, float)
         rec, reach = grid_core.store_records(points_world, times, stamp, intensity, p)
         self._file.write(memoryview(rec))
@@ -89,6 +97,7 @@ class ScanStore:
         self._R.append(np.array(R, float))
         self._p.append(p.copy())
         self._counts.append(len(rec))
+        self._registered.append(len(rec) if registered is None else int(registered))
         self._reach.append(reach)
 
     @property
@@ -123,7 +132,10 @@ class ScanStore:
             stamp = self._stamps[k]
             xyz = np.stack([rec["x"], rec["y"], rec["z"]], axis=1)
             times = stamp + rec["dt"].astype(np.float64)
-            yield StoredScan(k, stamp, xyz, self._R[k], self._p[k], times, rec["i"])
+            yield StoredScan(
+                k, stamp, xyz, self._R[k], self._p[k], times, rec["i"], rec["dt"],
+                self._registered[k],
+            )  # fmt: skip
 
     def close(self) -> None:
         """Close the store (its unnamed file goes with it)."""

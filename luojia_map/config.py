@@ -203,7 +203,7 @@ class SurveyConfig:
     """The survey cloud and the cleaning of every map (luojia_map/survey)."""
 
     enabled: bool = False  # write survey.ply and clean map.ply / occupancy.bt (luojia map
-    # --survey). Off by default: the scan store costs disk (~240 MB a minute of MID-360
+    # --survey). Off by default: the scan store costs disk (~150-200 MB a minute of MID-360
     # flight) and the final pass adds to the run's wall time
     every_point_beyond: float = 3.0  # m; farther than this the survey takes every valid
     # return, not only the estimator's preprocess.every_nth: far surfaces are sparse (the

@@ -33,7 +33,7 @@ class PreparedScan:
     t0: float
     t_end: float
     # the valid points every_nth leaves out (points, times, intensity), kept for the survey
-    # cloud (survey.every_point): deskewed with the same prediction, never registered
+    # cloud (survey.every_point_beyond): deskewed with the same prediction, never registered
     rest: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 

@@ -62,8 +62,8 @@ class ScanResult:
     # pose block of P; the loop closure's odometry edges are composed from it)
     pose_cov: np.ndarray = field(default_factory=lambda: np.full((6, 6), np.nan))
     point_times: np.ndarray | None = None  # (N,) each world point's time (with points_world)
-    # the valid points every_nth left out, deskewed and in the world like points_world
-    # (float32 points, times, intensity): with survey.every_point, for the survey cloud only
+    # the valid points every_nth left out beyond survey.every_point_beyond, deskewed and in
+    # the world like points_world (float32 points, times, intensity): the survey cloud's only
     rest: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
@@ -79,7 +79,7 @@ class LioOdometry:
     def __init__(self, config: MapConfig, use_imu: bool = True, keep_points: bool = True) -> None:
         self.cfg = config
         self.keep_points = keep_points  # fill ScanResult.points_world (grid builders need it)
-        # ... and ScanResult.rest: the survey cloud takes every valid return, not every n-th
+        # ... and ScanResult.rest: the returns every_nth skips beyond survey.every_point_beyond
         self.keep_rest = (
             keep_points and config.survey.enabled and config.preprocess.every_nth > 1
             and np.isfinite(config.survey.every_point_beyond)

@@ -1,7 +1,7 @@
 """The survey's share of mapping: each deskewed scan into the scan store.
 
 While the estimator runs, every deskewed scan (world points at its odometry pose, with the
-returns ``preprocess.every_nth`` kept from the estimator when ``survey.every_point``) is
+returns ``preprocess.every_nth`` kept from the estimator beyond ``survey.every_point_beyond``) is
 written to the :class:`~luojia_map.survey.store.ScanStore`, in the compiled core, on the
 survey's own thread. Nothing else is held: the survey voxels are built after mapping, tile
 by tile (:mod:`luojia_map.survey.final_pass`), at the final poses (no voxels summed live

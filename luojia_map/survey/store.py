@@ -8,9 +8,11 @@ with the scan's index, end time and odometry pose kept in a small index. The fin
 *final* poses, which loop closure may have changed: a scan's points are moved by its final
 pose times the inverse of its odometry pose, so nothing about its place is frozen into the
 store. Memory stays flat (a scan is written and forgotten; the index holds about 0.1 MB per
-minute); the disk holds 20 bytes per point, 4 MB/s of MID-360 flight with every valid return
-(``survey.every_point``; about 240 MB per minute, half with the estimator's
-``preprocess.every_nth = 2`` only). The store is an unnamed file in
+minute); the disk holds 20 bytes per point: the estimator's (``preprocess.every_nth = 2``,
+about 120 MB per minute of MID-360 flight) and the returns beyond
+``survey.every_point_beyond`` it skips (130-150 MB per minute in all on the simulated lab,
+corridor and cave, 200 MB in a mine, where most returns are far). The first
+``registered`` points of a scan are the estimator's. The store is an unnamed file in
 the output folder (``O_TMPFILE``): it is gone when the run ends, however it ends (a kill -9
 included).
 """

@@ -360,11 +360,15 @@ def cast_grid(store: ScanStore, poses: Poses, config: MapConfig) -> OccupancyGri
 
     grid = get_occupancy_builder(config.occupancy).grid
     t_LI = np.asarray(config.imu.extrinsic_t, float)
-    for s in store.scans():
-        R, p = poses.R[s.index], poses.p[s.index]
-        n = len(s.stored) if s.registered < 0 else s.registered
-        if n:
-            grid.insert_scan(R @ t_LI + p, s.world(R, p, n))
+
+    def placed() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        for s in store.scans():
+            R, p = poses.R[s.index], poses.p[s.index]
+            n = len(s.stored) if s.registered < 0 else s.registered
+            if n:
+                yield R @ t_LI + p, s.world(R, p, n)
+
+    grid.insert_scans(placed())  # cast on two threads, applied in order
     return grid
 
 

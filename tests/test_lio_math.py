@@ -16,7 +16,7 @@ from luojia_map.lio.ieskf import (
 )
 from luojia_map.lio.init import align_to_z, static_init
 from luojia_map.lio.scan import preprocess, undistort
-from luojia_map.lio.state import DIM, NavState, boxminus, boxplus
+from luojia_map.lio.state import BA, DIM, GRAV, NavState, boxminus, boxplus
 from luojia_map.native import core
 from luojia_map.types import LidarScan
 
@@ -112,6 +112,68 @@ def test_iterated_update_matches_linear_kalman_update() -> None:
     # one pass gives the Kalman covariance; later passes re-express it at the new rotation
     one = iterated_update(x0, P, measure, r=1e-4, max_iterations=1)
     assert np.max(np.abs(one.P - (np.eye(DIM) - K @ H) @ P)) < 1e-9
+
+
+def test_schmidt_update_keeps_the_considered_components_and_its_true_covariance() -> None:
+    """A ``consider`` projector E: the gain is E·K, the components E removes keep their prior
+    estimate, and P is the Joseph form of that gain, i.e. the error covariance the estimate
+    really has, checked against Monte Carlo draws of prior error and measurement noise."""
+    rng = np.random.default_rng(11)
+    x0 = _random_state(rng)
+    A = rng.normal(size=(DIM, DIM))
+    P = (A @ A.T / DIM + 0.01 * np.eye(DIM)) * 1e-4  # mrad, cm: the linear regime
+    normals = rng.normal(size=(40, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    r = 1e-3
+    u = np.array([0.6, 0.8, 0.0])
+    E = np.eye(DIM)
+    E[BA, BA] -= np.outer(u, u)  # the bias along u and gravity entirely: kept
+    E[GRAV, GRAV] = 0.0
+
+    def linear(offsets: np.ndarray):
+        def measure(x: NavState, research: bool) -> tuple:
+            H = np.zeros((40, 6))
+            H[:, 3:] = normals
+            z = normals @ x.p + offsets
+            return H.T @ H, H.T @ z, 40, {}
+
+        return measure
+
+    truth_p = x0.p + np.array([0.05, -0.02, 0.03])
+    res = iterated_update(
+        x0, P, linear(-normals @ truth_p), r=r, max_iterations=1, consider=lambda x, h, i: E
+    )
+    d = boxminus(res.state, x0)
+    assert np.allclose(d[GRAV], 0.0, atol=1e-15) and abs(d[BA] @ u) < 1e-12
+    assert np.max(np.abs(d[BA] - (d[BA] @ u) * u)) > 1e-5  # across u the bias is corrected
+    H = np.zeros((40, DIM))
+    H[:, 3:6] = normals
+    K = E @ measurement_gain(P, H, r)
+    joseph = (np.eye(DIM) - K @ H) @ P @ (np.eye(DIM) - K @ H).T + r * K @ K.T
+    assert np.max(np.abs(res.P - joseph)) < 1e-13
+    # nothing is learnt about gravity
+    assert np.allclose(res.P[GRAV, GRAV], P[GRAV, GRAV], rtol=0.0, atol=1e-15)
+    # the covariance is the estimate's: 4000 draws of prior error and noise
+    L = np.linalg.cholesky(P)
+    errs = []
+    for _ in range(4000):
+        e0 = L @ rng.normal(size=DIM)
+        truth = boxplus(x0, e0)
+        z_noise = rng.normal(0.0, np.sqrt(r), 40)
+        out = iterated_update(
+            x0, P, linear(-normals @ truth.p + z_noise), r=r, max_iterations=1,
+            consider=lambda x, h, i: E,
+        )  # fmt: skip
+        errs.append(boxminus(out.state, truth))
+    emp = np.cov(np.array(errs).T)
+    sd = np.sqrt(np.diag(joseph))
+    assert np.max(np.abs(emp - joseph) / np.outer(sd, sd)) < 0.1  # measured 0.04
+    # the optimal update's (I − KH)P with this gain is not: 0.42 off in a correlation
+    naive = (np.eye(DIM) - K @ H) @ P
+    assert np.max(np.abs(emp - naive) / np.outer(sd, sd)) > 0.3
+    # and without E it is the optimal update, whose bias variance is smaller
+    full = iterated_update(x0, P, linear(-normals @ truth_p), r=r, max_iterations=1)
+    assert u @ full.P[BA, BA] @ u < u @ res.P[BA, BA] @ u
 
 
 def test_noise_free_imu_propagation_follows_truth() -> None:

@@ -9,16 +9,18 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from luojia_map.config import MapConfig
-from luojia_map.lio.ieskf import UpdateResult, iterated_update
+from luojia_map.lio.ieskf import ConsiderFn, UpdateResult, iterated_update
 from luojia_map.lio.imu_buffer import ImuGaps
 from luojia_map.lio.matching import Guard, PointToPlane, Visibility
 from luojia_map.lio.predictor import Mode, Predictor
 from luojia_map.lio.scan import undistort
-from luojia_map.lio.state import POS, NavState
+from luojia_map.lio.state import BA, DIM, GRAV, POS, NavState
+from luojia_map.lio.stretches import carried_direction
 from luojia_map.mapping.voxel_map import VoxelMap, voxel_downsample
 
 
@@ -179,8 +181,35 @@ class ScanFitter:
             min_residuals=es.min_residuals,
             research_tol=es.research_tol,
             information_floor=self._floor if es.degeneracy_guard else None,
+            consider=self._consider(meas) if gated and es.degeneracy_guard else None,
         )
         return res, meas.visibility
+
+    def _consider(self, meas: PointToPlane) -> ConsiderFn:
+        """The Schmidt update of a scan that leaves a direction u to the IMU.
+
+        Along u the scan sees nothing; what moves the accelerometer bias and gravity along it
+        in a full update is the correlation the junction left between them, the attitude and
+        the position: in a gallery the scan's attitude is measured against a map the filter
+        built itself, tilted by its own past errors, and through that correlation every tilt
+        of that map would be taken for a bias (or a gravity) along u, which the IMU then
+        integrates into the dead reckoning along u. So the bias along u (body frame, Rᵀu) and
+        gravity along u (world) keep their prior estimates and variances in such a scan; the
+        junctions, where u is seen, estimate them.
+        """
+        es = self._es
+
+        def consider(x: NavState, hth: np.ndarray, info: dict[str, Any]) -> np.ndarray | None:
+            u = carried_direction(meas.visibility, hth, es.meas_cov, es.carried_std)
+            if u is None:
+                return None
+            E = np.eye(DIM)
+            b = x.R.T @ u
+            E[BA, BA] -= np.outer(b, b)
+            E[GRAV, GRAV] -= np.outer(u, u)
+            return E
+
+        return consider
 
     def _guard(self, P: np.ndarray, gated: bool) -> Guard:
         """The degeneracy guard (when on) and, when ``gated``, the covariance gate for the

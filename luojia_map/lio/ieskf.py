@@ -104,6 +104,10 @@ def measurement_gain(P: np.ndarray, H: np.ndarray, r: float) -> np.ndarray:
 #: False lets the model re-use its data association (neighbours, planes) from the last call.
 MeasurementFn = Callable[[NavState, bool], tuple[np.ndarray, np.ndarray, int, dict[str, Any]]]
 
+#: Which error-state components a linearisation may correct: (state, used HᵀH, info) → an
+#: n × n projector E applied to the gain (K' = E K), or None for the full update.
+ConsiderFn = Callable[[NavState, np.ndarray, dict[str, Any]], np.ndarray | None]
+
 
 @dataclass
 class UpdateResult:
@@ -143,6 +147,7 @@ def iterated_update(
     min_residuals: int = 6,
     research_tol: float = 0.0,
     information_floor: np.ndarray | None = None,
+    consider: ConsiderFn | None = None,
 ) -> UpdateResult:
     """Iterated error-state update (T-RO 2022 eq. 18) with the state-dimension gain.
 
@@ -157,11 +162,20 @@ def iterated_update(
     ``information_floor`` (6 variances: rotation, position), a linearisation whose model
     reports ``info["degenerate"]`` (a direction it could not see) has its information capped
     at that precision (:func:`capped_information`).
+
+    With ``consider``, a linearisation it returns a projector E for is a Schmidt ("consider")
+    update (Schmidt 1966; Simon, *Optimal State Estimation*, 2006, §7.5): the gain is E·K, so
+    the components E removes keep their prior estimate, and P is the Joseph form
+    (I − EKH) P (I − EKH)ᵀ + EKRKᵀEᵀ, the true covariance of that sub-optimal gain, in which
+    their variances are not reduced and their correlations with the corrected states are
+    carried on. The LiDAR-inertial fit uses it for the accelerometer bias and gravity along a
+    direction the scan left to the IMU (:meth:`luojia_map.lio.fit.ScanFitter._consider`).
     """
     n = P_prior.shape[0]
     x = x_prior.copy()
     hth = np.zeros((6, 6))
     K_H = np.zeros((n, n))
+    E: np.ndarray | None = None
     Pj = P_prior
     converged = False
     count = 0
@@ -187,6 +201,10 @@ def iterated_update(
         S_inv = np.linalg.inv(S)
         K_z = S_inv[:, :6] @ htz / r
         K_H[:, :6] = S_inv[:, :6] @ hth_used / r
+        E = consider(x, hth_used, info) if consider is not None else None
+        if E is not None:
+            K_z, K_H = E @ K_z, E @ K_H
+            S_cols = E @ S_inv[:, :6]
         mu0 = -Jinv @ d
         dx = -K_z + mu0 - K_H @ mu0
         x = _boxplus_n(x, dx, n)
@@ -198,7 +216,11 @@ def iterated_update(
             research = True
         else:
             research = False
-    P = (np.eye(n) - K_H) @ Pj
+    if E is None:
+        P = (np.eye(n) - K_H) @ Pj
+    else:  # Joseph form: K R Kᵀ = S⁻¹ (HᵀH/r) S⁻¹ for R = r·I, with the rows E keeps
+        A = np.eye(n) - K_H
+        P = A @ Pj @ A.T + S_cols @ (hth_used / r) @ S_cols.T
     P = 0.5 * (P + P.T)
     return UpdateResult(x, P, it, converged, count, hth_used, info)
 

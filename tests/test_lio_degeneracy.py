@@ -264,3 +264,68 @@ def test_without_the_guard_the_walls_fake_a_fix_along_the_axis(mine_flight, guar
     assert np.median(std_plain[mid]) < 0.05, np.median(std_plain[mid])
     assert np.median(std_guarded[mid]) > 2.0 * np.median(std_plain[mid])
     assert not plain.finish_stretches()  # nothing is ever reported as carried
+
+
+def _bias_and_gravity_along(
+    msgs: list, schmidt: bool
+) -> tuple[list, np.ndarray, np.ndarray, np.ndarray]:
+    """The estimator over ``msgs`` with (default) or without the Schmidt update of carried
+    scans: its results, after each scan the accelerometer bias (body) and gravity, and
+    whether the scan's update was a Schmidt update (its last linearisation left a direction
+    to the IMU)."""
+    odo = LioOdometry(MapConfig())
+    fitter = odo._fitter
+    consider, last = fitter._consider, [False]
+
+    def logged(meas: object) -> object:
+        inner = consider(meas)  # type: ignore[arg-type]
+
+        def fn(x: NavState, hth: np.ndarray, info: dict) -> np.ndarray | None:
+            E = inner(x, hth, info)
+            last[0] = E is not None
+            return E if schmidt else None  # without: the full update, every state corrected
+
+        return fn
+
+    fitter._consider = logged  # type: ignore[method-assign,assignment]
+    out, ba, g, used = [], [], [], []
+    for m in [*msgs, None]:
+        for r in odo.push(m) if m is not None else odo.flush():
+            out.append(r)
+            ba.append(odo._est.x.ba.copy())  # type: ignore[union-attr]
+            g.append(odo._est.x.g.copy())  # type: ignore[union-attr]
+            used.append(last[0])
+            last[0] = False
+    return out, np.array(ba), np.array(g), np.array(used)
+
+
+def test_carried_scans_leave_the_bias_and_gravity_along_the_axis_to_the_junctions(
+    mine_flight, guarded_run
+) -> None:
+    """Schmidt update: in the scans that leave the gallery's axis to the IMU, the bias and
+    gravity along it keep their estimate (the full update moves them through the
+    correlations with the attitude, which the map's own tilt corrupts, and the IMU then
+    integrates that into the dead reckoning along the axis: mine-s4 diverged by 41 m)."""
+    _, msgs = mine_flight
+    _, gout, _ = guarded_run
+    out, ba, g, used = _bias_and_gravity_along(msgs, schmidt=True)
+    assert np.allclose([r.p for r in out], [r.p for r in gout])  # the fixture's run, again
+    full_out, ba_full, g_full, used_full = _bias_and_gravity_along(msgs, schmidt=False)
+    assert used.sum() > 50 and len(full_out) == len(out), used.sum()  # the gallery's middle
+    u = np.array([1.0, 0.0, 0.0])  # the gallery's axis; the flight holds its heading along it
+    b = np.array([r.R.T @ u for r in out])
+
+    def moved(ba: np.ndarray, g: np.ndarray, scans: np.ndarray) -> tuple[float, float]:
+        """Σ|change| of the bias along the axis and of gravity along it over ``scans``."""
+        k = np.flatnonzero(scans[1:]) + 1
+        return (
+            float(np.abs(np.einsum("ij,ij->i", ba[k] - ba[k - 1], b[k])).sum()),
+            float(np.abs((g[k] - g[k - 1]) @ u).sum()),
+        )
+
+    kept, full = moved(ba, g, used), moved(ba_full, g_full, used_full)
+    # Measured: 1.6e-5 m/s² and 4e-7 m/s² (what is left comes from the iterations of a scan
+    # before its last linearisation found the direction carried), against 4.0e-3 and 4.0e-3
+    # with the full update: a tenth of the 0.04 m/s² bias, moved by nothing the scans saw
+    assert kept[0] < 5e-5 and kept[1] < 5e-6, kept
+    assert full[0] > 2e-3 and full[1] > 2e-3, full

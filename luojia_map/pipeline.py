@@ -391,8 +391,13 @@ def run_mapping(
         # With loop closure on, the grid is cast once, at the end, from the spooled scans
         # at their final poses (on two threads), not while mapping too: a closure moves the
         # poses of most of a flight that returns to its start, and the grid cast while
-        # mapping was thrown away (mine-s0: 24 s of casting, twice).
-        grid_at_end = occupancy is not None and loop is not None and loop.spool is not None
+        # mapping was thrown away (mine-s0: 24 s of casting, twice). With the survey on,
+        # its final pass casts it from the scan store.
+        grid_at_end = (
+            occupancy is not None
+            and loop is not None
+            and (loop.spool is not None or store is not None)
+        )
         background = (
             BackgroundBuilder(occupancy, cfg.occupancy.queue_depth)
             if occupancy is not None and not grid_at_end
@@ -431,7 +436,7 @@ def run_mapping(
         cleaning = None
         if store is not None:
             res, cleaning = _survey_pass(
-                store, res, cfg, occupancy, od, source, _final_poses(closed)
+                store, res, cfg, occupancy, od, source, _final_poses(closed), grid_at_end
             )
         wall = time.perf_counter() - t_start  # the whole run, reading included
         trim_heap()
@@ -581,9 +586,11 @@ def _survey_pass(
     od: OutputDir,
     source: Any,
     final_poses: Poses | None = None,
+    grid_pending: bool = False,
 ) -> tuple[OdometryResult, dict[str, Any] | None]:
     """survey.ply (staged), the cleaned map and grid from the stored scans at their final
-    poses (the odometry's, or the pose graph's ``final_poses``).
+    poses (the odometry's, or the pose graph's ``final_poses``); a ``grid_pending`` (nothing
+    cast while mapping) is cast there, into ``occupancy``.
 
     A Ctrl-C here keeps the odometry's map and grid (uncleaned), no survey.ply, and marks
     the run interrupted.
@@ -595,7 +602,8 @@ def _survey_pass(
         out = final_pass(
             feed.store,
             cfg,
-            grid=occupancy.grid if occupancy is not None else None,
+            grid=occupancy.grid if occupancy is not None and not grid_pending else None,
+            cast_into=occupancy if grid_pending else None,
             final_poses=final_poses,
             survey_path=staged,
             tagged_points=getattr(source, "dropped", 0),

@@ -374,3 +374,36 @@ def test_moved_final_poses_rebuild_the_grid(stray_lab: Path, tmp_path: Path) -> 
         assert np.isclose(
             np.median(shifted.cloud.xyz[:, 0]) - np.median(same.cloud.xyz[:, 0]), 0.2, atol=0.02
         )
+
+
+def test_tiles_filled_while_mapping_give_the_cloud_the_store_gives(tmp_path: Path) -> None:
+    """The tiles the store fills as it stores (odometry poses) and the final pass's own read
+    of the store give the same survey.ply, map and grid, people removed the same way."""
+    import copy
+
+    from luojia_map.grid.exploration import get_occupancy_builder
+    from luojia_map.pipeline import MessageStream, run_odometry
+    from luojia_map.sim import SimOptions, simulate
+    from luojia_map.survey import final_pass
+
+    sim = simulate("lab", "gentle", 6.0, 0, options=SimOptions(people=3, stray_rate=0.001))
+    cfg = MapConfig().with_overrides({"survey": {"enabled": True}})
+    grid = get_occupancy_builder(cfg.occupancy).grid
+    with ScanStore(tmp_path / "a") as live, ScanStore(tmp_path / "b") as read:
+        live.fill_tiles(cfg)
+
+        def keep(r: Any) -> None:
+            _store(live, r)
+            _store(read, r)
+            grid.insert_scan(r.origin, r.points_world)
+
+        run_odometry(MessageStream.of(sim.messages(), sim.num_scans), cfg, on_scan=keep)
+        a = final_pass(live, cfg, grid=copy.deepcopy(grid), survey_path=tmp_path / "a.ply")
+        b = final_pass(read, cfg, grid=copy.deepcopy(grid), survey_path=tmp_path / "b.ply")
+    assert a.report.tiles_while_mapping and not b.report.tiles_while_mapping
+    assert a.report.survey == b.report.survey and a.report.survey.dynamic > 1000
+    assert a.report.map == b.report.map and a.report.occupancy == b.report.occupancy
+    ca, cb = read_survey(tmp_path / "a.ply"), read_survey(tmp_path / "b.ply")
+    assert len(ca) == len(cb) > 10000 and np.array_equal(ca.xyz, cb.xyz)
+    assert np.array_equal(ca.scan, cb.scan) and np.array_equal(ca.time, cb.time)
+    assert np.array_equal(a.map_points, b.map_points)

@@ -764,45 +764,94 @@ py::array_t<uint8_t> classify_cells(const carray<uint16_t>& void_pool,
     return out;
 }
 
+// One point of the final pass's tiles (survey/tiles.py's TILE_RECORD).
+struct TileRecord {
+    float x, y, z, dt, i;
+    uint32_t scan;
+};
+static_assert(sizeof(TileRecord) == 24, "survey/tiles.py's TILE_RECORD");
+
+// The value of each point's cell in a uint8 cell pool (0 where the grid has no block);
+// `point(i, xyz)` gives the i-th point. Called without the GIL.
+template <class Point>
+void lookup_into(int64_t n, const Point& point, double inv, const carray<uint8_t>& pool,
+                 const carray<int64_t>& bkeys, const carray<int64_t>& bslot, uint8_t* o) {
+    const uint8_t* cells = pool.data();
+    const int64_t* keys = bkeys.data();
+    const int64_t* slots = bslot.data();
+    const int64_t nkeys = bkeys.size(), rows = pool.shape(0);
+    int64_t last_key = std::numeric_limits<int64_t>::min(), last_slot = -1;
+    for (int64_t i = 0; i < n; ++i) {
+        double p[3];
+        point(i, p);
+        int64_t k[3];
+        bool ok = true;
+        for (int a = 0; a < 3; ++a) {
+            const double q = std::floor(p[a] * inv) + kKeyOffset;
+            ok = ok && q >= 0.0 && q < 2.0 * kKeyOffset;
+            k[a] = ok ? static_cast<int64_t>(q) : 0;
+        }
+        o[i] = 0;
+        if (!ok) continue;
+        const int64_t bkey = pack3(k[0] >> kBlockBits, k[1] >> kBlockBits, k[2] >> kBlockBits);
+        if (bkey != last_key) {  // consecutive points of a scan share blocks
+            const int64_t* f = std::lower_bound(keys, keys + nkeys, bkey);
+            last_key = bkey;
+            last_slot = (f != keys + nkeys && *f == bkey) ? slots[f - keys] : -1;
+        }
+        if (last_slot < 0 || last_slot >= rows) continue;
+        const int64_t local = (k[0] & kBlockMask) | ((k[1] & kBlockMask) << kBlockBits) |
+                              ((k[2] & kBlockMask) << (2 * kBlockBits));
+        o[i] = cells[last_slot * kBlockCells + local];
+    }
+}
+
+void check_pool(const carray<uint8_t>& pool, const carray<int64_t>& bkeys,
+                const carray<int64_t>& bslot) {
+    if (pool.ndim() != 2 || pool.shape(1) != kBlockCells || bkeys.size() != bslot.size())
+        throw std::invalid_argument("lookup_cells: pool and block tables do not match");
+}
+
 // The value of each point's cell in a uint8 cell pool (0 where the grid has no block).
 py::array_t<uint8_t> lookup_cells(const carray<double>& points, double inv,
                                   const carray<uint8_t>& pool, const carray<int64_t>& bkeys,
                                   const carray<int64_t>& bslot) {
     if (points.ndim() != 2 || points.shape(1) != 3) throw std::invalid_argument("points: (N, 3)");
-    if (pool.ndim() != 2 || pool.shape(1) != kBlockCells || bkeys.size() != bslot.size())
-        throw std::invalid_argument("lookup_cells: pool and block tables do not match");
+    check_pool(pool, bkeys, bslot);
     const int64_t n = points.shape(0);
     py::array_t<uint8_t> out(n);
-    uint8_t* o = out.mutable_data();
     const double* p = points.data();
-    const uint8_t* cells = pool.data();
-    const int64_t* keys = bkeys.data();
-    const int64_t* slots = bslot.data();
-    const int64_t nkeys = bkeys.size(), rows = pool.shape(0);
     {
         py::gil_scoped_release release;
-        int64_t last_key = std::numeric_limits<int64_t>::min(), last_slot = -1;
-        for (int64_t i = 0; i < n; ++i) {
-            int64_t k[3];
-            bool ok = true;
-            for (int a = 0; a < 3; ++a) {
-                const double q = std::floor(p[3 * i + a] * inv) + kKeyOffset;
-                ok = ok && q >= 0.0 && q < 2.0 * kKeyOffset;
-                k[a] = ok ? static_cast<int64_t>(q) : 0;
-            }
-            o[i] = 0;
-            if (!ok) continue;
-            const int64_t bkey = pack3(k[0] >> kBlockBits, k[1] >> kBlockBits, k[2] >> kBlockBits);
-            if (bkey != last_key) {  // consecutive points of a scan share blocks
-                const int64_t* f = std::lower_bound(keys, keys + nkeys, bkey);
-                last_key = bkey;
-                last_slot = (f != keys + nkeys && *f == bkey) ? slots[f - keys] : -1;
-            }
-            if (last_slot < 0 || last_slot >= rows) continue;
-            const int64_t local = (k[0] & kBlockMask) | ((k[1] & kBlockMask) << kBlockBits) |
-                                  ((k[2] & kBlockMask) << (2 * kBlockBits));
-            o[i] = cells[last_slot * kBlockCells + local];
-        }
+        lookup_into(
+            n, [&](int64_t i, double q[3]) { std::copy(p + 3 * i, p + 3 * i + 3, q); }, inv, pool,
+            bkeys, bslot, out.mutable_data());
+    }
+    return out;
+}
+
+// The same for the final pass's tile records (TileRecord rows (M, 6): float32 offsets from
+// `origin`), each point rebuilt as survey/tiles.py does (float64 offset + origin): the
+// dynamic cells of a tile's returns without a float64 copy of the tile.
+py::array_t<uint8_t> lookup_records(const carray<uint32_t>& rows, const carray<double>& origin,
+                                    double inv, const carray<uint8_t>& pool,
+                                    const carray<int64_t>& bkeys, const carray<int64_t>& bslot) {
+    if (rows.ndim() != 2 || rows.shape(1) != 6 || origin.size() != 3)
+        throw std::invalid_argument("lookup_records: rows (M, 6), origin (3,)");
+    check_pool(pool, bkeys, bslot);
+    const int64_t m = rows.shape(0);
+    py::array_t<uint8_t> out(m);
+    const auto* r = reinterpret_cast<const TileRecord*>(rows.data());
+    const double o[3] = {origin.data()[0], origin.data()[1], origin.data()[2]};
+    {
+        py::gil_scoped_release release;
+        lookup_into(
+            m,
+            [&](int64_t i, double q[3]) {
+                q[0] = double(r[i].x) + o[0], q[1] = double(r[i].y) + o[1],
+                q[2] = double(r[i].z) + o[2];
+            },
+            inv, pool, bkeys, bslot, out.mutable_data());
     }
     return out;
 }
@@ -854,13 +903,6 @@ void smallest_eigen(double a[3][3], double lam[3], double vec[3]) {
 }
 constexpr int64_t kVoxelHalf = int64_t(1) << (kVoxelBits - 1);
 
-// One point of the final pass's tiles (survey/tiles.py's TILE_RECORD).
-struct TileRecord {
-    float x, y, z, dt, i;
-    uint32_t scan;
-};
-static_assert(sizeof(TileRecord) == 24, "survey/tiles.py's TILE_RECORD");
-
 struct VoxelSums {
     double sx, sy, sz;  // sums of the points' offsets from the voxel's corner
     double si;          // sum of intensity
@@ -899,7 +941,7 @@ public:
     // after the scan's end, intensity, scan) with each scan's end time in `stamps`: the
     // points rebuilt as survey/tiles.py does (float64 offset + origin), no numpy copies.
     void add_records(const carray<uint32_t>& rows, const carray<double>& origin,
-                     const carray<double>& stamps) {
+                     const carray<double>& stamps, const std::optional<carray<uint8_t>>& skip) {
         if (rows.ndim() != 2 || rows.shape(1) != 6 || origin.size() != 3)
             throw std::invalid_argument("VoxelCloud.add_records: rows (M, 6), origin (3,)");
         const int64_t m = rows.shape(0);
@@ -923,7 +965,7 @@ public:
             I[i] = r[i].i;
             S[i] = static_cast<int32_t>(r[i].scan);
         }
-        add_rows(pts, inten, times, 0, std::nullopt, S);
+        add_rows(pts, inten, times, 0, skip, S);
     }
 
     // The noise test at `cell` (a multiple of the voxel, aligned to it) without a second
@@ -935,30 +977,34 @@ public:
             int32_t scan;
             uint8_t two;
         };
-        const double inv = 1.0 / cell;
-        FlatMap<int32_t> index(sums_.size());
-        std::vector<Seen> cells;
-        std::vector<int32_t> of(sums_.size(), -1);
-        for (size_t i = 0; i < sums_.size(); ++i) {
-            const VoxelSums& v = sums_[i];
-            if (v.excluded) continue;
-            int64_t k[3];
-            for (int a = 0; a < 3; ++a)
-                k[a] = static_cast<int64_t>(std::floor((corners_[3 * i + a] + 0.5 * voxel_) * inv));
-            bool inserted;
-            int32_t& c = index.find_or_insert(pack_voxel(k), -1, inserted);
-            if (inserted) {
-                c = static_cast<int32_t>(cells.size());
-                cells.push_back({v.last_scan, static_cast<uint8_t>(v.scans >= 2)});
-            } else if (v.scans >= 2 || v.last_scan != cells[static_cast<size_t>(c)].scan) {
-                cells[static_cast<size_t>(c)].two = 1;
-            }
-            of[i] = c;
-        }
         py::array_t<uint8_t> out(static_cast<py::ssize_t>(sums_.size()));
         uint8_t* o = out.mutable_data();
-        for (size_t i = 0; i < sums_.size(); ++i)
-            o[i] = of[i] >= 0 ? cells[static_cast<size_t>(of[i])].two : 0;
+        {
+            py::gil_scoped_release release;  // the final pass's tiles run on two threads
+            const double inv = 1.0 / cell;
+            FlatMap<int32_t> index(sums_.size());
+            std::vector<Seen> cells;
+            std::vector<int32_t> of(sums_.size(), -1);
+            for (size_t i = 0; i < sums_.size(); ++i) {
+                const VoxelSums& v = sums_[i];
+                if (v.excluded) continue;
+                int64_t k[3];
+                for (int a = 0; a < 3; ++a)
+                    k[a] = static_cast<int64_t>(
+                        std::floor((corners_[3 * i + a] + 0.5 * voxel_) * inv));
+                bool inserted;
+                int32_t& c = index.find_or_insert(pack_voxel(k), -1, inserted);
+                if (inserted) {
+                    c = static_cast<int32_t>(cells.size());
+                    cells.push_back({v.last_scan, static_cast<uint8_t>(v.scans >= 2)});
+                } else if (v.scans >= 2 || v.last_scan != cells[static_cast<size_t>(c)].scan) {
+                    cells[static_cast<size_t>(c)].two = 1;
+                }
+                of[i] = c;
+            }
+            for (size_t i = 0; i < sums_.size(); ++i)
+                o[i] = of[i] >= 0 ? cells[static_cast<size_t>(of[i])].two : 0;
+        }
         return out;
     }
 
@@ -1093,21 +1139,25 @@ public:
         double* T = time.mutable_data();
         float* I = inten.mutable_data();
         int32_t *S = scan.mutable_data(), *C = count.mutable_data(), *N = scans.mutable_data();
-        const std::vector<double> smooth =
-            flatness > 0 ? onto_planes(min_scans, flatness) : std::vector<double>();
-        size_t j = 0;
-        for (size_t i = 0; i < sums_.size(); ++i) {
-            const VoxelSums& v = sums_[i];
-            if (!kept(v, min_scans)) continue;
-            const double c = v.count;
-            if (flatness > 0)
-                std::copy(&smooth[3 * i], &smooth[3 * i] + 3, X + 3 * j);
-            else
-                mean(i, X + 3 * j);
-            I[j] = static_cast<float>(v.si / c);
-            T[j] = v.t_first;
-            S[j] = v.scan_first, C[j] = v.count, N[j] = v.scans;
-            ++j;
+        {
+            // without the GIL: the final pass smooths one tile while another is read
+            py::gil_scoped_release release;
+            const std::vector<double> smooth =
+                flatness > 0 ? onto_planes(min_scans, flatness) : std::vector<double>();
+            size_t j = 0;
+            for (size_t i = 0; i < sums_.size(); ++i) {
+                const VoxelSums& v = sums_[i];
+                if (!kept(v, min_scans)) continue;
+                const double c = v.count;
+                if (flatness > 0)
+                    std::copy(&smooth[3 * i], &smooth[3 * i] + 3, X + 3 * j);
+                else
+                    mean(i, X + 3 * j);
+                I[j] = static_cast<float>(v.si / c);
+                T[j] = v.t_first;
+                S[j] = v.scan_first, C[j] = v.count, N[j] = v.scans;
+                ++j;
+            }
         }
         return py::make_tuple(xyz, inten, time, scan, count, scans);
     }
@@ -1261,20 +1311,46 @@ public:
         const int64_t n = pts.ndim() == 2 && pts.shape(1) == 3 ? pts.shape(0) : -1;
         if (n < 0 || dt.size() != n || inten.size() != n)
             throw std::invalid_argument("TileBuffer.add: points (N, 3), N times and intensities");
-        if (scan < 0 || scan > std::numeric_limits<int32_t>::max())
-            throw std::invalid_argument("TileBuffer.add: scan index out of range");
         const double* p = pts.data();
         const float* t = dt.data();
         const float* it = inten.data();
+        put(n, scan, [&](int64_t i, double q[3], float& d, float& in) {
+            for (int a = 0; a < 3; ++a) q[a] = p[3 * i + a];
+            d = t[i], in = it[i];
+        });
+    }
+
+    // One scan's store records (survey/store.py's RECORD rows (N, 5) float32: x y z in the
+    // world at the odometry pose, dt, intensity) as they are written while mapping: the tiles
+    // filled on the survey's thread, the same records add() makes of the float64 points.
+    void add_stored(const carray<float>& rows, int64_t scan) {
+        const int64_t n = rows.ndim() == 2 && rows.shape(1) == 5 ? rows.shape(0) : -1;
+        if (n < 0) throw std::invalid_argument("TileBuffer.add_stored: store records (N, 5)");
+        const float* r = rows.data();
+        put(n, scan, [&](int64_t i, double q[3], float& d, float& in) {
+            for (int a = 0; a < 3; ++a) q[a] = double(r[5 * i + a]);
+            d = r[5 * i + 3], in = r[5 * i + 4];
+        });
+    }
+
+    // The records of n points (`point(i, xyz, dt, intensity)` gives the i-th), halo copies
+    // included, appended to the buffer without the GIL.
+    template <class Point>
+    void put(int64_t n, int64_t scan, const Point& point) {
+        if (scan < 0 || scan > std::numeric_limits<int32_t>::max())
+            throw std::invalid_argument("TileBuffer.add: scan index out of range");
         bool in_range = true;
         {
             py::gil_scoped_release release;
             for (int64_t i = 0; i < n; ++i) {
-                TileRecord r{0, 0, 0, t[i], it[i], static_cast<uint32_t>(scan)};
+                double p[3];
+                float d, in;
+                point(i, p, d, in);
+                TileRecord r{0, 0, 0, d, in, static_cast<uint32_t>(scan)};
                 float* rel[3] = {&r.x, &r.y, &r.z};
                 int64_t tile[3], side[3];
                 for (int a = 0; a < 3; ++a) {
-                    *rel[a] = static_cast<float>(p[3 * i + a] - origin_[a]);
+                    *rel[a] = static_cast<float>(p[a] - origin_[a]);
                     const double q = std::floor((double(*rel[a]) + origin_[a]) * inv_);
                     if (!(std::fabs(q) < double(int64_t(1) << 40))) {
                         in_range = false;
@@ -1442,6 +1518,9 @@ PYBIND11_MODULE(_grid_core, m) {
     m.def("lookup_cells", &lookup_cells, py::arg("points"), py::arg("inv"), py::arg("pool"),
           py::arg("bkeys"), py::arg("bslot"),
           "The uint8 pool value of each point's cell, 0 where no block holds it.");
+    m.def("lookup_records", &lookup_records, py::arg("rows"), py::arg("origin"), py::arg("inv"),
+          py::arg("pool"), py::arg("bkeys"), py::arg("bslot"),
+          "lookup_cells of the final pass's tile records (float32 offsets from origin).");
     py::class_<VoxelCloud>(m, "VoxelCloud",
                            "Voxel sums of the survey cloud: mean position and intensity, first "
                            "time and scan, points and scans per voxel.")
@@ -1451,7 +1530,7 @@ PYBIND11_MODULE(_grid_core, m) {
         .def("add_scans", &VoxelCloud::add_scans, py::arg("points"), py::arg("intensity"),
              py::arg("times"), py::arg("scans"))
         .def("add_records", &VoxelCloud::add_records, py::arg("rows"), py::arg("origin"),
-             py::arg("stamps"))
+             py::arg("stamps"), py::arg("skip") = py::none())
         .def("counts", &VoxelCloud::counts)
         .def("confirmed_by_two", &VoxelCloud::confirmed_by_two, py::arg("cell"))
         .def("centres", &VoxelCloud::centres)
@@ -1468,6 +1547,7 @@ PYBIND11_MODULE(_grid_core, m) {
              py::arg("capacity") = 0)
         .def("add", &TileBuffer::add, py::arg("points"), py::arg("dt"), py::arg("intensity"),
              py::arg("scan"))
+        .def("add_stored", &TileBuffer::add_stored, py::arg("rows"), py::arg("scan"))
         .def("take", &TileBuffer::take)
         .def_property_readonly("bytes", &TileBuffer::bytes)
         .def("__len__", &TileBuffer::size);

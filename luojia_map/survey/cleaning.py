@@ -47,6 +47,7 @@ class CleaningReport:
     largest_tile_points: int = 0  # points (halo included) of the largest tile
     spill_mb: float = 0.0  # the tiles' file on disk (the static points, halo copies included)
     spill_buffer_mb: float = 0.0  # memory of the largest batch sorted into the tiles
+    tiles_while_mapping: bool = False  # the tiles the store filled while mapping were used
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -3,9 +3,11 @@
 While the estimator runs, every deskewed scan (world points at its odometry pose, with the
 returns ``preprocess.every_nth`` kept from the estimator beyond ``survey.every_point_beyond``) is
 written to the :class:`~luojia_map.survey.store.ScanStore`, in the compiled core, on the
-survey's own thread. Nothing else is held: the survey voxels are built after mapping, tile
-by tile (:mod:`luojia_map.survey.final_pass`), at the final poses (no voxels summed live
-only to be summed again when loop closure moves the scans, as it does on most flights).
+survey's own thread, and sorted into the final pass's tiles at the odometry pose (spilled
+to disk a batch at a time: nothing grows in memory). The survey voxels are built after
+mapping, tile by tile (:mod:`luojia_map.survey.final_pass`), at the final poses: from these
+tiles when those are the odometry's, else from the store (no voxels summed live only to be
+summed again when loop closure moves the scans).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ class SurveyFeed:
     def __init__(self, store: ScanStore, config: MapConfig) -> None:
         self.store = store
         self.config = config
+        store.fill_tiles(config)  # the final pass's tiles, filled on this thread as it stores
 
     def add(
         self,

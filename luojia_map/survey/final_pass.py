@@ -10,9 +10,12 @@ configuration:
    cells from where the grid put them; then the grid is cast again from the store;
 2. **dynamic cells** from the grid's evidence (DUFOMap's rule, :meth:`OccupancyGrid.
    dynamic_cells`): a return in a cell other scans saw through is a moving object;
-3. **the tiles** (:mod:`.tiles`): one read of the store places every other return at its
-   final pose and spills it to disk by the ``survey.tile`` tile holding it (with a halo into
-   its neighbours);
+3. **the tiles** (:mod:`.tiles`): every return at its final pose on disk by the
+   ``survey.tile`` tile holding it (with a halo into its neighbours). When the final poses
+   are the odometry's, the store filled them while mapping (:meth:`ScanStore.fill_tiles`);
+   otherwise one read of the store places each return at its final pose and spills it.
+   A tile's returns in dynamic cells are dropped as the tile is read (a point and its halo
+   copies get the same answer: the rule is the point's cell);
 4. **each tile's voxels** (:class:`_grid_core.VoxelCloud`): its returns averaged per
    ``survey.voxel``; a voxel whose ``survey.confirm_voxel`` cell fewer than
    ``survey.min_scans`` scans hit is noise (a stray return no other scan confirms within a
@@ -33,10 +36,12 @@ flight: a 1-hour flight's survey.ply is as cheap to make per minute as a 1-minut
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -46,7 +51,13 @@ from luojia_map.native import grid_core
 from luojia_map.survey.cleaning import CleaningReport, MapCleaning
 from luojia_map.survey.cloud import SurveyCloud, SurveyWriter, offset_for
 from luojia_map.survey.store import ScanStore, StoredScan
-from luojia_map.survey.tiles import TileLayout, TileSpill
+from luojia_map.survey.tiles import TILE_RECORD, TileLayout, TileSpill
+
+#: Tiles built at once in the final pass (the target machine's two cores).
+TILE_THREADS = 2
+
+_T = TypeVar("_T")
+_R = TypeVar("_R")
 
 
 @dataclass(frozen=True)
@@ -81,6 +92,7 @@ class _Totals:
     largest_voxels_b: int = 0  # bytes of the largest tile's voxels
     largest_tile_points: int = 0  # records (halo included) of the largest tile
     tiles: int = 0
+    dynamic: int = 0  # points in dynamic cells (each counted in its own tile, not as halo)
 
     def __post_init__(self) -> None:
         self.map_pts: list[np.ndarray] = []
@@ -88,6 +100,16 @@ class _Totals:
         self.map_keys: list[np.ndarray] = []  # every map voxel a static return fell in
         self.supported: list[np.ndarray] = []  # packed grid keys holding a survey point
         self.cloud: list[SurveyCloud] = []  # kept in memory when there is no survey_path
+        self.dyn_keys: list[np.ndarray] = []  # map voxels a dynamic return fell in
+
+    def add(self, other: _Totals) -> None:
+        """Another tile's totals into these (the tiles built on worker threads)."""
+        for name in ("kept", "noise", "survey_points", "tiles", "dynamic"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        self.largest_voxels_b = max(self.largest_voxels_b, other.largest_voxels_b)
+        self.largest_tile_points = max(self.largest_tile_points, other.largest_tile_points)
+        for name in ("map_pts", "map_int", "map_keys", "supported", "cloud", "dyn_keys"):
+            getattr(self, name).extend(getattr(other, name))
 
 
 def final_pass(
@@ -98,12 +120,16 @@ def final_pass(
     final_poses: Poses | None = None,
     survey_path: str | Path | None = None,
     tagged_points: int = 0,
+    cast_into: Any = None,
 ) -> SurveyResult:
     """Build the survey cloud, the cleaned map and the cleaned grid (see the module doc).
 
     ``grid`` is the grid cast during mapping at the store's odometry poses (None: no grid,
     unless ``occupancy.enabled``, when one is cast here). ``survey_path`` gets survey.ply,
     written tile by tile; without it the cloud is returned in memory (small runs, tests).
+    ``cast_into``: an empty grid builder (``insert_scans``, the pipeline's timed one) to cast
+    the grid into here, once, at the final poses, in place of ``grid``: with loop closure on
+    nothing is cast while mapping, as without the survey (a closure would have it cast twice).
     """
     t0 = time.perf_counter()
     odo = Poses(*store.odometry_poses())
@@ -111,7 +137,9 @@ def final_pass(
     if len(poses) != len(store):
         raise ValueError(f"{len(poses)} final poses for {len(store)} stored scans")
     rebuilt = False
-    if config.occupancy.enabled and (
+    if cast_into is not None:
+        grid = cast_grid(store, poses, config, cast_into)
+    elif config.occupancy.enabled and (
         grid is None or _moved(store, odo, poses) > config.survey.rebuild_shift * grid.resolution
     ):
         grid = cast_grid(store, poses, config)
@@ -122,27 +150,39 @@ def final_pass(
         if grid is not None and sv.dynamic
         else None
     )
-    layout = TileLayout.for_config(config, offset_for(*_extent(store, poses)))
+    extent = _extent(store, poses)
+    live = store.take_live_tiles()
+    if live is not None and not (poses is odo and _fits(live.layout, config, *extent)):
+        live.close()
+        live = None
     min_scans, skipped = sv.min_scans, None
-    with TileSpill(store.folder, layout) as spill:
-        dyn_map, dynamic_points = _spill(store, poses, config, dynamic, spill)
-        tot = _tiles(spill, store, config, grid, min_scans, survey_path)
-        static_points = store.num_points - dynamic_points
+    if live is None:
+        spill = TileSpill(store.folder, TileLayout.for_config(config, offset_for(*extent)))
+    else:
+        spill = live
+    with spill:
+        if live is None:
+            _spill(store, poses, spill)
+        tot = _tiles(spill, store, config, grid, min_scans, survey_path, dynamic)
+        static_points = store.num_points - tot.dynamic
         unconfirmed = tot.noise / max(static_points, 1)
+        if unconfirmed > sv.max_unconfirmed:
+            # The rules' premise fails: a surface is not hit by several scans per confirm
+            # cell (far, sparse returns: a road 100 m out). Removing what they flag would
+            # gut the maps.
+            skipped = (
+                f"{unconfirmed:.0%} of the returns fall in survey voxels no other scan "
+                f"confirms (more than survey.max_unconfirmed = {sv.max_unconfirmed:.0%}): the "
+                "cloud is too sparse to tell noise or moving objects from the site; nothing "
+                "was removed"
+            )
+            min_scans, dynamic = 1, None
+            tot = _tiles(spill, store, config, grid, min_scans, survey_path, None)
         spill_mb = spill.disk_bytes / 1e6
         buffer_b = spill.largest_buffer
-    if unconfirmed > sv.max_unconfirmed:
-        # The rules' premise fails: a surface is not hit by several scans per confirm cell
-        # (far, sparse returns: a road 100 m out). Removing what they flag would gut the maps.
-        skipped = (
-            f"{unconfirmed:.0%} of the returns fall in survey voxels no other scan confirms "
-            f"(more than survey.max_unconfirmed = {sv.max_unconfirmed:.0%}): the cloud is too "
-            "sparse to tell noise or moving objects from the site; nothing was removed"
-        )
-        min_scans, dynamic = 1, None
-        with TileSpill(store.folder, layout) as spill:
-            dyn_map, dynamic_points = _spill(store, poses, config, None, spill)
-            tot = _tiles(spill, store, config, grid, min_scans, survey_path)
+        layout = spill.layout
+    dynamic_points = tot.dynamic
+    dyn_map = np.unique(np.concatenate(tot.dyn_keys)) if tot.dyn_keys else np.zeros(0, np.int64)
     map_pts = np.concatenate(tot.map_pts) if tot.map_pts else np.zeros((0, 3))
     map_int = np.concatenate(tot.map_int) if tot.map_int else np.zeros(0, np.float32)
     static_map = np.concatenate(tot.map_keys) if tot.map_keys else np.zeros(0, np.int64)
@@ -183,34 +223,28 @@ def final_pass(
         largest_tile_points=tot.largest_tile_points,
         spill_mb=spill_mb,
         spill_buffer_mb=buffer_b / 1e6,
+        tiles_while_mapping=live is not None,
     )
     return SurveyResult(cloud, map_pts, map_int, grid, report)
 
 
-def _spill(
-    store: ScanStore,
-    poses: Poses,
-    config: MapConfig,
-    dynamic: CellFlags | None,
-    spill: TileSpill,
-) -> tuple[np.ndarray, int]:
-    """Read the store once: the static returns at their final poses into the tiles; the map
-    voxels the dynamic ones fell in, and how many there were."""
-    dyn_keys: list[np.ndarray] = []
-    n_dynamic = 0
+def _spill(store: ScanStore, poses: Poses, spill: TileSpill) -> None:
+    """Read the store once: every return at its final pose into the tiles."""
     for s in store.scans():
         world = s.world(poses.R[s.index], poses.p[s.index])
-        skip = _dynamic_mask(world, dynamic)
         dt = s.dt if s.dt is not None else (s.times - s.stamp).astype(np.float32)
-        if skip.any():
-            n_dynamic += int(skip.sum())
-            dyn_keys.append(np.unique(_voxel_keys(world[skip], config.map.voxel)))
-            keep = ~skip
-            spill.add(world[keep], dt[keep], s.intensity[keep], s.index)
-        else:
-            spill.add(world, dt, s.intensity, s.index)
-    dyn = np.unique(np.concatenate(dyn_keys)) if dyn_keys else np.zeros(0, np.int64)
-    return dyn, n_dynamic
+        spill.add(world, dt, s.intensity, s.index)
+
+
+def _fits(layout: TileLayout, config: MapConfig, low: np.ndarray, high: np.ndarray) -> bool:
+    """Tiles filled while mapping serve the final pass: the layout its config asks for (the
+    origin aside), and every point within float32's survey range of their origin."""
+    from luojia_map.export.clouds import FLOAT32_LIMIT
+
+    want = TileLayout.for_config(config, layout.origin)
+    same = (want.unit, want.edge, want.halo) == (layout.unit, layout.edge, layout.halo)
+    reach = max(np.abs(low - layout.origin).max(), np.abs(high - layout.origin).max())
+    return same and bool(reach < FLOAT32_LIMIT)
 
 
 def _tiles(
@@ -220,26 +254,62 @@ def _tiles(
     grid: OccupancyGrid | None,
     min_scans: int,
     survey_path: str | Path | None,
+    dynamic: CellFlags | None,
 ) -> _Totals:
-    """Every tile's voxels in turn: survey.ply appended, the map, the grid's support."""
+    """Every tile's voxels in turn: survey.ply appended, the map, the grid's support; the
+    returns in ``dynamic`` cells left out (and counted)."""
     tot = _Totals()
     stamps = store.stamps
     writer = SurveyWriter(survey_path, None, spill.layout.origin) if survey_path else None
+
+    def one(tile: tuple[int, np.ndarray, np.ndarray], into: _Totals) -> Iterator[SurveyCloud]:
+        key, offsets, counts = tile
+        into.tiles += 1
+        into.largest_tile_points = max(into.largest_tile_points, int(counts.sum()))
+        return _tile(spill, key, offsets, counts, stamps, config, grid, min_scans, dynamic, into)
+
+    def built(tile: tuple[int, np.ndarray, np.ndarray]) -> tuple[_Totals, list[SurveyCloud]]:
+        own = _Totals()
+        return own, list(one(tile, own))
+
     try:
-        for key, offsets, counts in spill.tiles():
-            tot.tiles += 1
-            tot.largest_tile_points = max(tot.largest_tile_points, int(counts.sum()))
-            for part in _tile(spill, key, offsets, counts, stamps, config, grid, min_scans, tot):
-                if writer is not None:
-                    writer.write(part)
-                else:
-                    tot.cloud.append(part)
+        if config.survey.voxel > 0:
+            # a tile's voxels are a few MB: TILE_THREADS tiles are built at once, in order
+            for own, parts in _in_order(built, spill.tiles(), TILE_THREADS):
+                tot.add(own)
+                for part in parts:
+                    _out(part, writer, tot)
+        else:  # every point: a tile streams a chunk at a time, on this thread
+            for tile in spill.tiles():
+                for part in one(tile, tot):
+                    _out(part, writer, tot)
         if writer is not None:
             writer.close()
     finally:
         if writer is not None:
             writer.abandon()
     return tot
+
+
+def _out(part: SurveyCloud, writer: SurveyWriter | None, tot: _Totals) -> None:
+    if writer is not None:
+        writer.write(part)
+    else:
+        tot.cloud.append(part)
+
+
+def _in_order(fn: Callable[[_T], _R], items: Iterable[_T], threads: int) -> Iterator[_R]:
+    """``fn`` of each item on ``threads`` worker threads, the results in the items' order,
+    at most ``threads`` + 1 held at once (the compiled voxel steps release the GIL, so two
+    tiles take the two cores of the target machine)."""
+    with ThreadPoolExecutor(threads, thread_name_prefix="survey-tile") as pool:
+        pending: deque[Future[_R]] = deque()
+        for item in items:
+            pending.append(pool.submit(fn, item))
+            if len(pending) > threads:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
 
 
 def _records(rec: np.ndarray, layout: TileLayout, stamps: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -258,6 +328,7 @@ def _tile(
     config: MapConfig,
     grid: OccupancyGrid | None,
     min_scans: int,
+    dynamic: CellFlags | None,
     tot: _Totals,
 ) -> Iterator[SurveyCloud]:
     """One tile: its voxels (and its halo's, for the neighbourhood rules), its own kept
@@ -268,19 +339,19 @@ def _tile(
     # two scans in an aligned confirm cell are read off the survey voxels themselves
     by_two = voxels is not None and min_scans <= 2 and _whole(sv.confirm_voxel / lay.unit)
     confirm = None if by_two else grid_core.VoxelCloud(sv.confirm_voxel)
-    for rec in spill.chunks(offsets, counts):
-        rows = rec.view(np.uint32).reshape(-1, 6)
+    for rows, skip in _static(spill, offsets, counts, lo, hi, dynamic, config.map.voxel, tot):
         if confirm is not None:
-            confirm.add_records(rows, lay.origin, stamps)
+            confirm.add_records(rows, lay.origin, stamps, skip)
         if voxels is not None:
-            voxels.add_records(rows, lay.origin, stamps)
+            voxels.add_records(rows, lay.origin, stamps, skip)
     if voxels is None:  # every point: a second read of the tile writes the confirmed ones
         assert confirm is not None
         tot.largest_voxels_b = max(tot.largest_voxels_b, confirm.bytes)
         thin = grid_core.VoxelCloud(config.map.voxel)
         keys: list[np.ndarray] = []
-        for rec in spill.chunks(offsets, counts):
-            xyz, inten, t, scan = _records(rec, lay, stamps)
+        for rows, skip in _static(spill, offsets, counts, lo, hi, dynamic, config.map.voxel, None):
+            rec = rows.view(TILE_RECORD).reshape(-1)
+            xyz, inten, t, scan = _records(rec if skip is None else rec[skip == 0], lay, stamps)
             core = _inside(lay.voxel_of(xyz), lo, hi)
             ok = confirm.scans_at(xyz) >= min_scans
             tot.noise += int((core & ~ok).sum())
@@ -334,6 +405,43 @@ def _tile(
     yield SurveyCloud(xyz, inten, t, scan.astype(np.int64))
 
 
+def _static(
+    spill: TileSpill,
+    offsets: np.ndarray,
+    counts: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    dynamic: CellFlags | None,
+    map_voxel: float,
+    tot: _Totals | None,
+) -> Iterator[tuple[np.ndarray, np.ndarray | None]]:
+    """A tile's records as (M, 6) words, with those in dynamic cells flagged (uint8, None
+    when there are none) for the compiled voxels to skip; ``tot`` (if given) counts the
+    flagged ones the tile owns (its halo's belong to, and are counted by, their own tiles)."""
+    lay = spill.layout
+    for rec in spill.chunks(offsets, counts):
+        rows = rec.view(np.uint32).reshape(-1, 6)
+        skip = _dynamic_rows(dynamic, rows, lay.origin) if dynamic is not None else None
+        if skip is None or not skip.any():
+            yield rows, None
+            continue
+        if tot is not None:
+            moving = rows[skip > 0].view(np.float32)[:, :3].astype(np.float64)
+            moving += lay.origin
+            own = _inside(lay.voxel_of(moving), lo, hi)
+            tot.dynamic += int(own.sum())
+            if own.any():
+                tot.dyn_keys.append(np.unique(_voxel_keys(moving[own], map_voxel)))
+        yield rows, skip
+
+
+def _dynamic_rows(dynamic: CellFlags, rows: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """``dynamic.at`` of tile records, in the compiled core (no float64 copy of the tile)."""
+    return grid_core.lookup_records(
+        rows, origin, dynamic._inv, dynamic._flags, dynamic._bkeys, dynamic._bslot
+    )
+
+
 def _whole(ratio: float) -> bool:
     return round(ratio) >= 1 and abs(ratio - round(ratio)) < 1e-6
 
@@ -353,12 +461,16 @@ def _joined(parts: list[SurveyCloud]) -> SurveyCloud:
     )
 
 
-def cast_grid(store: ScanStore, poses: Poses, config: MapConfig) -> OccupancyGrid:
-    """The occupancy grid cast again from the store at ``poses``: each scan's returns the
-    estimator registered, the rays the grid cast while mapping (not the survey's own)."""
+def cast_grid(
+    store: ScanStore, poses: Poses, config: MapConfig, builder: Any = None
+) -> OccupancyGrid:
+    """The occupancy grid cast from the store at ``poses`` (into ``builder``'s grid, else a
+    new one): each scan's returns the estimator registered, the rays the grid casts while
+    mapping (not the survey's own)."""
     from luojia_map.grid.exploration import get_occupancy_builder
 
-    grid = get_occupancy_builder(config.occupancy).grid
+    if builder is None:
+        builder = get_occupancy_builder(config.occupancy)
     t_LI = np.asarray(config.imu.extrinsic_t, float)
 
     def placed() -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -368,8 +480,8 @@ def cast_grid(store: ScanStore, poses: Poses, config: MapConfig) -> OccupancyGri
             if n:
                 yield R @ t_LI + p, s.world(R, p, n)
 
-    grid.insert_scans(placed())  # cast on two threads, applied in order
-    return grid
+    builder.insert_scans(placed())  # cast on two threads, applied in order
+    return builder.grid
 
 
 def merge_voxels(

@@ -24,10 +24,18 @@ import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from luojia_map.native import grid_core
+
+if TYPE_CHECKING:
+    from luojia_map.config import MapConfig
+    from luojia_map.survey.tiles import TileSpill
+
+#: Records the live tiles buffer before a flush (~8 MB while mapping, beside the estimator).
+LIVE_TILE_BUFFER = 1 << 18
 
 #: One stored point.
 RECORD = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("dt", "<f4"), ("i", "<f4")])
@@ -75,6 +83,21 @@ class ScanStore:
         self._counts: list[int] = []
         self._registered: list[int] = []
         self._reach: list[float] = []  # each scan's farthest point from the body origin
+        self._tile_config: MapConfig | None = None
+        self._live: TileSpill | None = None
+
+    def fill_tiles(self, config: MapConfig) -> None:
+        """Also sort every scan into the final pass's tiles as it is stored, at its odometry
+        pose (:meth:`take_live_tiles`): when the final poses are the odometry's, the final
+        pass then neither reads the store nor writes and sorts the tiles after mapping (on
+        the corridor, 0.4 s of its 0.9 s); the work is done here, on the survey's thread."""
+        self._tile_config = config
+
+    def take_live_tiles(self) -> TileSpill | None:
+        """The tiles filled while storing (the caller closes them), or None; once only."""
+        live, self._live = self._live, None
+        self._tile_config = None
+        return live
 
     def __len__(self) -> int:
         return len(self._stamps)
@@ -95,12 +118,30 @@ class ScanStore:
         p = np.asarray(p, float)
         rec, reach = grid_core.store_records(points_world, times, stamp, intensity, p)
         self._file.write(memoryview(rec))
+        if self._tile_config is not None:
+            self._tile(rec, p, reach)
         self._stamps.append(float(stamp))
         self._R.append(np.array(R, float))
         self._p.append(p.copy())
         self._counts.append(len(rec))
         self._registered.append(len(rec) if registered is None else int(registered))
         self._reach.append(reach)
+
+    def _tile(self, rec: np.ndarray, p: np.ndarray, reach: float) -> None:
+        """The scan's records into the live tiles (origin: the first scan's survey.ply
+        offset); a point beyond the tiles' range drops them (the final pass says why)."""
+        from luojia_map.survey.cloud import offset_for
+        from luojia_map.survey.tiles import TileLayout, TileSpill
+
+        assert self._tile_config is not None
+        if self._live is None:
+            layout = TileLayout.for_config(self._tile_config, offset_for(p - reach, p + reach))
+            self._live = TileSpill(self.folder, layout, LIVE_TILE_BUFFER)
+        try:
+            self._live.add_stored(rec, len(self._stamps))
+        except ValueError:
+            self._live.close()
+            self._live, self._tile_config = None, None
 
     @property
     def stamps(self) -> np.ndarray:
@@ -140,7 +181,10 @@ class ScanStore:
             )  # fmt: skip
 
     def close(self) -> None:
-        """Close the store (its unnamed file goes with it)."""
+        """Close the store (its unnamed files go with it)."""
+        if self._live is not None:
+            self._live.close()
+            self._live = None
         self._file.close()
 
     def __enter__(self) -> ScanStore:

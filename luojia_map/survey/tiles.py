@@ -125,6 +125,16 @@ class TileSpill:
         if len(self._buffer) >= self.buffer_points:
             self._flush()
 
+    def add_stored(self, rec: np.ndarray, scan: int) -> None:
+        """One scan's store records (:data:`~luojia_map.survey.store.RECORD`, the world at
+        its odometry pose) as they are stored: the same records :meth:`add` makes of them."""
+        if len(rec) == 0:
+            return
+        self._buffer.add_stored(np.asarray(rec).view(np.float32).reshape(-1, 5), scan)
+        self.points += len(rec)
+        if len(self._buffer) >= self.buffer_points:
+            self._flush()
+
     def _flush(self) -> None:
         if not len(self._buffer):
             return
@@ -171,11 +181,16 @@ class TileSpill:
             while j < len(offsets) and (n == 0 or n + int(counts[j]) <= max_points):
                 n += int(counts[j])
                 j += 1
-            parts = [
-                np.frombuffer(os.pread(fd, int(c) * size, int(o) * size), TILE_RECORD)
-                for o, c in zip(offsets[k:j], counts[k:j], strict=True)
-            ]
-            yield parts[0] if len(parts) == 1 else np.concatenate(parts)
+            # the runs read straight into one buffer (tiles filled while mapping come in
+            # many short runs: one per flush; no list of parts and no concatenation)
+            out = np.empty(n, TILE_RECORD)
+            raw, at = out.view(np.uint8).data, 0
+            for o, c in zip(offsets[k:j], counts[k:j], strict=True):
+                want = int(c) * size
+                if os.preadv(fd, [raw[at : at + want]], int(o) * size) != want:
+                    raise OSError("the survey tiles' file ended early")
+                at += want
+            yield out
             k = j
 
     def close(self) -> None:

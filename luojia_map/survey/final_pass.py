@@ -29,8 +29,9 @@ configuration:
 5. **the grid cleaned**: an occupied cell holding no survey point is cleared, to free where
    rays saw through it (a walker's trail), else to unknown (a stray return in unseen space).
 
-Memory is the largest tile's voxels plus the spill's buffer and the map (0.2 m), not the
-flight: a 1-hour flight's survey.ply is as cheap to make per minute as a 1-minute one's.
+Memory is the voxels of the tiles in flight (``TILE_THREADS`` built at once, one more
+waiting to be written) plus the spill's buffer and the map (0.2 m), not the flight: a
+1-hour flight's survey.ply is as cheap to make per minute as a 1-minute one's.
 """
 
 from __future__ import annotations
@@ -136,33 +137,35 @@ def final_pass(
     poses = odo if final_poses is None or _same(odo, final_poses) else final_poses
     if len(poses) != len(store):
         raise ValueError(f"{len(poses)} final poses for {len(store)} stored scans")
-    rebuilt = False
-    if cast_into is not None:
-        grid = cast_grid(store, poses, config, cast_into)
-    elif config.occupancy.enabled and (
-        grid is None or _moved(store, odo, poses) > config.survey.rebuild_shift * grid.resolution
-    ):
-        grid = cast_grid(store, poses, config)
-        rebuilt = True
-    sv = config.survey
-    dynamic = (
-        grid.dynamic_cells(sv.min_void, sv.void_ratio, sv.surface_guard, sv.surface_floor)
-        if grid is not None and sv.dynamic
-        else None
-    )
     extent = _extent(store, poses)
     live = store.take_live_tiles()
     if live is not None and not (poses is odo and _fits(live.layout, config, *extent)):
         live.close()
         live = None
-    min_scans, skipped = sv.min_scans, None
+    sv = config.survey
+    min_scans, skipped, rebuilt = sv.min_scans, None, False
     if live is None:
         spill = TileSpill(store.folder, TileLayout.for_config(config, offset_for(*extent)))
     else:
         spill = live
     with spill:
-        if live is None:
-            _spill(store, poses, spill)
+        # the tiles the store did not fill are filled by the grid's read of the store, if
+        # the grid is cast here (one read, one transform per scan), else by a read of their own
+        fill = spill if live is None else None
+        if cast_into is not None:
+            grid, fill = cast_grid(store, poses, config, cast_into, spill=fill), None
+        elif config.occupancy.enabled and (
+            grid is None
+            or _moved(store, odo, poses) > config.survey.rebuild_shift * grid.resolution
+        ):
+            grid, fill, rebuilt = cast_grid(store, poses, config, spill=fill), None, True
+        if fill is not None:
+            _spill(store, poses, fill)
+        dynamic = (
+            grid.dynamic_cells(sv.min_void, sv.void_ratio, sv.surface_guard, sv.surface_floor)
+            if grid is not None and sv.dynamic
+            else None
+        )
         tot = _tiles(spill, store, config, grid, min_scans, survey_path, dynamic)
         static_points = store.num_points - tot.dynamic
         unconfirmed = tot.noise / max(static_points, 1)
@@ -231,9 +234,12 @@ def final_pass(
 def _spill(store: ScanStore, poses: Poses, spill: TileSpill) -> None:
     """Read the store once: every return at its final pose into the tiles."""
     for s in store.scans():
-        world = s.world(poses.R[s.index], poses.p[s.index])
-        dt = s.dt if s.dt is not None else (s.times - s.stamp).astype(np.float32)
-        spill.add(world, dt, s.intensity, s.index)
+        _spill_scan(s, s.world(poses.R[s.index], poses.p[s.index]), spill)
+
+
+def _spill_scan(s: StoredScan, world: np.ndarray, spill: TileSpill) -> None:
+    dt = s.dt if s.dt is not None else (s.times - s.stamp).astype(np.float32)
+    spill.add(world, dt, s.intensity, s.index)
 
 
 def _fits(layout: TileLayout, config: MapConfig, low: np.ndarray, high: np.ndarray) -> bool:
@@ -462,11 +468,17 @@ def _joined(parts: list[SurveyCloud]) -> SurveyCloud:
 
 
 def cast_grid(
-    store: ScanStore, poses: Poses, config: MapConfig, builder: Any = None
+    store: ScanStore,
+    poses: Poses,
+    config: MapConfig,
+    builder: Any = None,
+    *,
+    spill: TileSpill | None = None,
 ) -> OccupancyGrid:
     """The occupancy grid cast from the store at ``poses`` (into ``builder``'s grid, else a
     new one): each scan's returns the estimator registered, the rays the grid casts while
-    mapping (not the survey's own)."""
+    mapping (not the survey's own). ``spill`` also gets every return of each scan as it is
+    read (while the casting threads work on the scans before)."""
     from luojia_map.grid.exploration import get_occupancy_builder
 
     if builder is None:
@@ -477,8 +489,14 @@ def cast_grid(
         for s in store.scans():
             R, p = poses.R[s.index], poses.p[s.index]
             n = len(s.stored) if s.registered < 0 else s.registered
+            if spill is None:
+                if n:
+                    yield R @ t_LI + p, s.world(R, p, n)
+                continue
+            world = s.world(R, p)
+            _spill_scan(s, world, spill)
             if n:
-                yield R @ t_LI + p, s.world(R, p, n)
+                yield R @ t_LI + p, world[:n]
 
     builder.insert_scans(placed())  # cast on two threads, applied in order
     return builder.grid

@@ -1,7 +1,7 @@
 """luojia_map.survey: the dense survey cloud, and the cleaning of every map.
 
 - :mod:`.store`: the scan store, every deskewed scan of a run streamed to disk;
-- :mod:`.feed`: each scan into the store and the live survey voxels while mapping;
+- :mod:`.feed`: each scan into the store, and into the final pass's tiles, while mapping;
 - :mod:`.final_pass`: the store at the final poses → survey.ply, the cleaned map.ply and
   occupancy grid (noise: returns no other scan confirms; dynamic: DUFOMap's rule);
 - :mod:`.cloud`: survey.ply (x y z with an offset, intensity, time, scan);

@@ -185,6 +185,12 @@ def test_parallel_insertion_is_sequential_insertion() -> None:
     np.testing.assert_array_equal(v1[o1], v2[o2])
     np.testing.assert_array_equal(h1[o1], h2[o2])
     assert v1.sum() > 0 and h1.sum() > 0
+    # the evidence of given cells, without gathering every known cell; 0 where never updated
+    probe = np.concatenate([k2[::7], [[1, 2, 3]]])
+    v, h = many.evidence_at(probe)
+    np.testing.assert_array_equal(v[:-1], v2[::7])
+    np.testing.assert_array_equal(h[:-1], h2[::7])
+    assert (v[-1], h[-1]) == (0, 0)
     assert not bare.keeps_evidence
     with pytest.raises(ValueError, match="evidence"):
         bare.evidence()

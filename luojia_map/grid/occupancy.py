@@ -400,17 +400,35 @@ class OccupancyGrid:
     def occupancy_of(self, points: np.ndarray) -> np.ndarray:
         """State (UNKNOWN/FREE/OCCUPIED) of the cells holding ``points`` (no allocation)."""
         keys = self.keys_of(np.asarray(points, float).reshape(-1, 3))
-        bk = pack_keys(keys >> _BB)
         out = np.full(len(keys), UNKNOWN, np.int8)
-        if not len(self._bkeys):
-            return out
-        pos = np.minimum(np.searchsorted(self._bkeys, bk), len(self._bkeys) - 1)
-        ok = self._bkeys[pos] == bk
-        local = keys & (_BS - 1)
-        li = local[:, 0] | (local[:, 1] << _BB) | (local[:, 2] << 2 * _BB)
-        val = self._pool[self._bslot[pos[ok]], li[ok]]
+        ok, slot, local = self._locate(keys)
+        val = self._pool[slot, local]
         out[ok] = np.where(np.isnan(val), UNKNOWN, np.where(val >= 0, OCCUPIED, FREE))
         return out
+
+    def evidence_at(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The scans that saw through and that hit each cell of ``keys`` (N, 3) (0 where
+        never updated), without gathering every known cell (:meth:`evidence` on a mine's
+        4.4 M cells made 400 MB of temporaries at the survey's memory peak)."""
+        voids, hits = self._evidence_pools()
+        keys = np.asarray(keys, np.int64).reshape(-1, 3)
+        v, h = np.zeros(len(keys), np.uint16), np.zeros(len(keys), np.uint16)
+        ok, slot, local = self._locate(keys)
+        v[ok], h[ok] = voids[slot, local], hits[slot, local]
+        return v, h
+
+    def _locate(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Which of ``keys`` (N, 3) lie in an allocated block, and the pool slot and local
+        cell index of those that do."""
+        if not len(self._bkeys) or not len(keys):
+            none = np.zeros(0, np.int64)
+            return np.zeros(len(keys), bool), none, none
+        bk = pack_keys(keys >> _BB)
+        pos = np.minimum(np.searchsorted(self._bkeys, bk), len(self._bkeys) - 1)
+        ok = self._bkeys[pos] == bk
+        local = keys[ok] & (_BS - 1)
+        li = local[:, 0] | (local[:, 1] << _BB) | (local[:, 2] << 2 * _BB)
+        return ok, self._bslot[pos[ok]], li
 
     @property
     def keeps_evidence(self) -> bool:

@@ -533,15 +533,14 @@ def clean_grid(
     cells holding them (``supported``: the tiles' own, never the whole cloud at once)."""
     if grid is None:
         return None
-    keys, lo = grid.known()
-    occupied = keys[lo >= 0]
+    _, occupied = grid.known_summary()  # the occupied cells only, a few blocks at a time
     if supported is None:
         xyz = np.zeros((0, 3)) if survey_xyz is None else survey_xyz
         supported = np.unique(pack_keys(grid.keys_of(xyz))) if len(xyz) else np.zeros(0, np.int64)
     lost = occupied[~np.isin(pack_keys(occupied), supported)]
     centres = (lost - KEY_OFFSET + 0.5) * grid.resolution
     seen = dynamic.at(centres) if dynamic is not None else np.zeros(len(lost), bool)
-    _, voids, _ = _evidence_at(grid, lost)
+    voids, _ = grid.evidence_at(lost)
     to_free = seen | (voids > 0)
     grid.set_cells(lost[to_free], grid.l_min)
     grid.set_cells(lost[~to_free], np.nan)
@@ -552,17 +551,6 @@ def clean_grid(
         after=len(occupied) - len(lost),
         unit="cells",
     )
-
-
-def _evidence_at(grid: OccupancyGrid, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, Any]:
-    """(keys, voids, hits) of given known cells."""
-    all_keys, voids, hits = grid.evidence()
-    order = np.argsort(pack_keys(all_keys))
-    packed = pack_keys(all_keys)[order]
-    pos = np.minimum(np.searchsorted(packed, pack_keys(keys)), max(len(packed) - 1, 0))
-    if len(packed) == 0:
-        return keys, np.zeros(len(keys), np.uint16), np.zeros(len(keys), np.uint16)
-    return keys, voids[order][pos], hits[order][pos]
 
 
 def _moved(store: ScanStore, a: Poses, b: Poses) -> float:

@@ -184,15 +184,20 @@ class OccupancyGrid:
             f"{self.resolution} m"
         )
 
+    def _find_blocks(self, bk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For packed block keys ``bk``: whether each is allocated, and its row in the
+        sorted block table (valid where found)."""
+        if not len(self._bkeys) or not len(bk):
+            return np.zeros(len(bk), bool), np.zeros(len(bk), np.int64)
+        pos = np.minimum(np.searchsorted(self._bkeys, bk), len(self._bkeys) - 1)
+        return self._bkeys[pos] == bk, pos
+
     def _addresses(self, keys: np.ndarray) -> np.ndarray:
         """Flat pool addresses of keys, allocating the blocks they need."""
         bk = pack_keys(keys >> _BB)
         slot = np.empty(len(bk), np.int64)
-        found = np.zeros(len(bk), bool)
-        if len(self._bkeys):
-            pos = np.minimum(np.searchsorted(self._bkeys, bk), len(self._bkeys) - 1)
-            found = self._bkeys[pos] == bk
-            slot[found] = self._bslot[pos[found]]
+        found, pos = self._find_blocks(bk)
+        slot[found] = self._bslot[pos[found]]
         if not found.all():
             new = np.unique(bk[~found])
             self._allocate(new)
@@ -328,9 +333,7 @@ class OccupancyGrid:
         if not cells.in_range:
             raise self._range_error()
         new = np.union1d(cells.missing_free, cells.missing_hit)
-        if len(new) and len(self._bkeys):  # a scan cast ahead: some were allocated since
-            pos = np.minimum(np.searchsorted(self._bkeys, new), len(self._bkeys) - 1)
-            new = new[self._bkeys[pos] != new]
+        new = new[~self._find_blocks(new)[0]]  # a scan cast ahead: some were allocated since
         if len(new):
             self._allocate(new)
         grid_core.apply_scan(
@@ -420,12 +423,7 @@ class OccupancyGrid:
     def _locate(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Which of ``keys`` (N, 3) lie in an allocated block, and the pool slot and local
         cell index of those that do."""
-        if not len(self._bkeys) or not len(keys):
-            none = np.zeros(0, np.int64)
-            return np.zeros(len(keys), bool), none, none
-        bk = pack_keys(keys >> _BB)
-        pos = np.minimum(np.searchsorted(self._bkeys, bk), len(self._bkeys) - 1)
-        ok = self._bkeys[pos] == bk
+        ok, pos = self._find_blocks(pack_keys(keys >> _BB))
         local = keys[ok] & (_BS - 1)
         li = local[:, 0] | (local[:, 1] << _BB) | (local[:, 2] << 2 * _BB)
         return ok, self._bslot[pos[ok]], li

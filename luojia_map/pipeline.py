@@ -391,13 +391,10 @@ def run_mapping(
         # With loop closure on, the grid is cast once, at the end, from the spooled scans
         # at their final poses (on two threads), not while mapping too: a closure moves the
         # poses of most of a flight that returns to its start, and the grid cast while
-        # mapping was thrown away (mine-s0: 24 s of casting, twice). With the survey on,
-        # its final pass casts it from the scan store.
-        grid_at_end = (
-            occupancy is not None
-            and loop is not None
-            and (loop.spool is not None or store is not None)
-        )
+        # mapping was thrown away (mine-s0: 24 s of casting, twice). The scans are kept
+        # for it either way: in the loop stage's spool, or with the survey on in its scan
+        # store, whose final pass casts it.
+        grid_at_end = occupancy is not None and loop is not None
         background = (
             BackgroundBuilder(occupancy, cfg.occupancy.queue_depth)
             if occupancy is not None and not grid_at_end

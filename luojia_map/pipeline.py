@@ -473,13 +473,12 @@ def _loop_stage(cfg: MapConfig, folder: Path, *, keep_scans: bool) -> Iterator[L
     from luojia_map.loop.rebuild import ScanSpool
     from luojia_map.loop.stage import LoopClosure
 
-    stage = LoopClosure(cfg.loop_closure, ScanSpool(folder) if keep_scans else None)
+    spool = ScanSpool(folder) if keep_scans else None
     try:
-        yield stage
+        yield LoopClosure(cfg.loop_closure, spool)
     finally:
-        stage.close()
-        if stage.spool is not None:
-            stage.spool.close()
+        if spool is not None:
+            spool.close()
 
 
 def _close_loops(

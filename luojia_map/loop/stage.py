@@ -11,7 +11,6 @@ place the gate of the next submaps is tight again.
 
 from __future__ import annotations
 
-import threading
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -55,15 +54,6 @@ class LoopClosure:
         self.cfg = cfg
         self.spool = spool  # the kept scans the map is rebuilt from (None: poses only)
         self._builder = SubmapBuilder(cfg)
-        # open3d and scipy take 1.4-2.6 s to import (a 30 s lab flight maps in about as
-        # long): load them on a thread of their own while the scans are mapped. Not in the
-        # main thread: a Ctrl-C there must never land in the middle of an extension's import
-        self._preload = threading.Thread(target=_import_search, name="loop-import", daemon=True)
-        self._preload.start()
-
-    def close(self) -> None:
-        """Wait for the stage's imports (a run that ends early must not exit mid-import)."""
-        self._preload.join()
 
     def add(self, scan: StageScan) -> None:
         """One scan from the estimator (``run_odometry``'s ``on_scan``) or anything shaped so."""
@@ -77,6 +67,10 @@ class LoopClosure:
 
     def finish(self) -> LoopOutcome:
         """Search, verify and optimise; every scan's corrected pose and the report."""
+        # open3d and scipy load here, not when the stage is made: a Ctrl-C during the scan
+        # loop must never land in the middle of an extension's import (nor may a thread's
+        # import hold the GIL while the scans are mapped: tried, it cut the first second's
+        # scans from ~130 to ~20 on the lab)
         from luojia_map.loop.edges import odometry_edges
         from luojia_map.loop.graph import optimise, scan_poses
         from luojia_map.loop.walk import ClosureSearch, refused
@@ -115,13 +109,3 @@ class LoopClosure:
         if not accepted:
             corrected = poses.copy()
         return LoopOutcome(stamps, poses, corrected, report, segments)
-
-
-def _import_search() -> None:
-    """The modules :meth:`LoopClosure.finish` needs (an error shows there, when it imports)."""
-    try:
-        import luojia_map.loop.edges
-        import luojia_map.loop.graph
-        import luojia_map.loop.walk  # noqa: F401
-    except Exception:
-        pass
